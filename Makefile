@@ -1,0 +1,32 @@
+# Two commands on a fresh clone: `make demo` and `make test`.
+PY      ?= python3
+VENV    ?= .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+OUT     ?= out
+
+.PHONY: setup demo test bench reproduce clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/aftc reproduce --out $(OUT)/reproduction --quick
+	@echo "Report: $(OUT)/reproduction/reproduction.md (figures beside it)"
+
+reproduce: $(STAMP)
+	$(BIN)/aftc reproduce --out docs --sweep
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_offline.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

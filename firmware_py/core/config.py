@@ -1,0 +1,151 @@
+"""Configuration of the flight-controller core: gains, observer, FDI, reconfiguration.
+
+Frozen dataclasses, packed into one float64 vector for the compiled kernels.
+Channel order for the SMC is [z, phi, theta, psi] as in the paper's Table II.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+RECONFIG_MODES = ("none", "addition", "scaling")
+FDI_METHODS = ("inversion", "polynomial")
+
+# Layout of the packed vector (compile-time constants in the kernels).
+C0, K0, KI0, PHI0, IMAX0 = 0, 4, 8, 12, 16        # SMC, 4 channels each
+KP0, KD0 = 20, 23                                # position PD, x y z
+FF, ANGMAX = 26, 27
+OL0, OK0, ODL0 = 28, 34, 40                      # observer L, K, delta, 6 channels each
+FDI_THR, FDI_PERSIST, FDI_MINALT, FDI_TAU, RECONF, FMAX, FDI_METHOD, FDI_DELAY = range(46, 54)
+NCP = 54
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    """Sliding-mode gains per channel [z, phi, theta, psi].
+
+    s = de + c e (error at rate level, notes item 3), u = g^-1 (qdd_d + c de - f~
+    + k sat(s / phi) + ki * int(e)); phi is the boundary-layer width of sat().
+    """
+    name: str
+    c: tuple[float, float, float, float]
+    k: tuple[float, float, float, float]
+    ki: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    phi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    integ_max: tuple[float, float, float, float] = (2.0, 0.5, 0.5, 0.5)
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        for f in ("c", "k", "ki", "phi", "integ_max"):
+            v = getattr(self, f)
+            if len(v) != 4:
+                raise ValueError(f"gains {self.name}: {f} needs 4 values [z, phi, theta, psi]")
+            if not all(np.isfinite(x) for x in v):
+                raise ValueError(f"gains {self.name}: {f} has a non-finite value")
+            if any(x < 0 for x in v):
+                raise ValueError(f"gains {self.name}: {f} must be >= 0")
+        if any(x <= 0 for x in self.phi):
+            raise ValueError(f"gains {self.name}: boundary layer phi must be > 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def load_gains(name_or_path: str) -> SmcGains:
+    """A bundled gain set by name (`default`, `table2`, ...) or a JSON file by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".json" and p.exists():
+        data = json.loads(p.read_text())
+    else:
+        res = resources.files("firmware_py") / "data" / "gains" / f"{name_or_path}.json"
+        if not res.is_file():
+            names = sorted(r.name[:-5] for r in (resources.files("firmware_py") / "data" / "gains").iterdir()
+                           if r.name.endswith(".json"))
+            raise ValueError(f"unknown gains {name_or_path!r}: not a file, and not one of {names}")
+        data = json.loads(res.read_text())
+    known = {f.name for f in fields(SmcGains)}
+    extra = set(data) - known
+    if extra:
+        raise ValueError(f"gains file has unknown keys: {sorted(extra)}")
+    data.setdefault("name", p.stem)
+    return SmcGains(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v)
+                       for k, v in data.items()})
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    gains: SmcGains
+    # PD position loop, eq (37), kp = 2, kd = 3; feedforward adds the reference
+    # velocity and acceleration (notes item 6); False is the paper's form.
+    kp: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    kd: tuple[float, float, float] = (3.0, 3.0, 3.0)
+    feedforward: bool = True
+    angle_max: float = 0.31                     # manufacturer's limit, notes item 7
+    # Sliding-mode observer, eqs (16)-(22), channels [vx, vy, vz, p, q, r].
+    obs_l: tuple[float, ...] = (20.0,) * 6      # Luenberger gain (eta), notes item 8
+    obs_k: tuple[float, ...] = (0.1, 0.1, 0.1, 0.05, 0.05, 0.05)   # paper's K
+    obs_delta: tuple[float, ...] = (0.01,) * 6  # sat() width of v_dis
+    # Fault detection and isolation.
+    fdi_threshold: float = 0.05                 # estimated loss that counts as a fault
+    fdi_persistence_s: float = 0.10             # time above threshold before detection
+    fdi_min_alt_m: float = 0.5                  # FDI off below (ground contact)
+    fdi_filter_s: float = 0.02                  # low-pass of the loss estimate
+    fdi_arm_delay_s: float = 1.0                # airborne this long before FDI starts
+    fdi_method: str = "inversion"
+    reconfig: str = "addition"
+    max_applied_loss: float = 0.95
+    poly: tuple[tuple[float, ...], ...] = field(default=((0.0,),) * 4)  # per motor, highest first
+
+    def __post_init__(self) -> None:
+        if self.reconfig not in RECONFIG_MODES:
+            raise ValueError(f"reconfig must be one of {RECONFIG_MODES}, not {self.reconfig!r}")
+        if self.fdi_method not in FDI_METHODS:
+            raise ValueError(f"fdi_method must be one of {FDI_METHODS}, not {self.fdi_method!r}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) and f.name != "poly" else (v,)
+            for x in vals:
+                if isinstance(x, float) and not np.isfinite(x):
+                    raise ValueError(f"core config: {f.name} is not finite")
+        if not 0.0 < self.angle_max < 1.5:
+            raise ValueError("angle_max must be in (0, 1.5) rad")
+
+    def with_(self, **changes) -> "CoreConfig":
+        return replace(self, **changes)
+
+    def vector(self) -> np.ndarray:
+        v = np.zeros(NCP)
+        g = self.gains
+        v[C0:C0 + 4] = g.c
+        v[K0:K0 + 4] = g.k
+        v[KI0:KI0 + 4] = g.ki
+        v[PHI0:PHI0 + 4] = g.phi
+        v[IMAX0:IMAX0 + 4] = g.integ_max
+        v[KP0:KP0 + 3] = self.kp
+        v[KD0:KD0 + 3] = self.kd
+        v[FF] = 1.0 if self.feedforward else 0.0
+        v[ANGMAX] = self.angle_max
+        v[OL0:OL0 + 6] = self.obs_l
+        v[OK0:OK0 + 6] = self.obs_k
+        v[ODL0:ODL0 + 6] = self.obs_delta
+        v[FDI_THR] = self.fdi_threshold
+        v[FDI_PERSIST] = self.fdi_persistence_s
+        v[FDI_MINALT] = self.fdi_min_alt_m
+        v[FDI_TAU] = self.fdi_filter_s
+        v[RECONF] = RECONFIG_MODES.index(self.reconfig)
+        v[FMAX] = self.max_applied_loss
+        v[FDI_METHOD] = FDI_METHODS.index(self.fdi_method)
+        v[FDI_DELAY] = self.fdi_arm_delay_s
+        return v
+
+    def poly_matrix(self) -> np.ndarray:
+        """Polynomial coefficients per motor, padded to one width (highest power first)."""
+        deg = max(len(p) for p in self.poly)
+        out = np.zeros((4, deg))
+        for i, p in enumerate(self.poly):
+            out[i, deg - len(p):] = p
+        return out

@@ -1,0 +1,140 @@
+"""One control period of the AFTC autopilot for N vehicles: the firmware's core.
+
+Order within a period (measurement x_k in, rotor commands w_k out):
+  1. observer: propagate over the last period, new error and injection v_eq
+  2. FDI: loss estimate from v_eq and the last command, detection, isolation
+  3. position loop -> desired attitude; SMC -> U_R; reconfiguration gains from
+     the *estimated* loss; allocation with saturation -> w_k
+The core sees the measured state only. It has no access to the plant's faults.
+
+`CoreState` holds the per-vehicle arrays; `step` updates them in place (they are
+the firmware's memory; callers copy a state to branch it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numba import njit
+
+from firmware_py.airframe import Airframe
+from firmware_py.core.allocation import allocate, motor_gains
+from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
+from firmware_py.core.fdi import fdi_update, loss_by_inversion, loss_by_polynomial
+from firmware_py.core.observer import injection, observer_update
+from firmware_py.core.position_loop import desired_attitude
+from firmware_py.core.smc import smc_controls
+
+# Columns of the diagnostics array.
+D_U = 0          # U_R, 4
+D_ATT = 4        # phi_d, theta_d, psi_d
+D_INJ = 7        # observer injection v_eq, 6
+D_FRAW = 13      # raw loss estimate, 4
+D_FAPP = 17      # loss used by the reconfiguration, 4
+D_S = 21         # sliding variables, 4
+ND = 25
+
+
+@dataclass(frozen=True)
+class CoreState:
+    integ: np.ndarray      # (N, 4) SMC integrals
+    v_est: np.ndarray      # (N, 6) observer velocity estimates
+    e: np.ndarray          # (N, 6) observer error
+    x_prev: np.ndarray     # (N, 12) last measured state
+    w_prev: np.ndarray     # (N, 4) last rotor command
+    started: np.ndarray    # (N,) bool
+    f_filt: np.ndarray     # (N, 4) filtered loss estimate
+    timers: np.ndarray     # (N, 4) time above threshold
+    isolated: np.ndarray   # (N, 4) bool, latched
+    fdi: np.ndarray        # (N, 3) [detected, t_detect, airborne time]
+
+    @classmethod
+    def new(cls, n: int) -> "CoreState":
+        return cls(np.zeros((n, 4)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 12)),
+                   np.zeros((n, 4)), np.zeros(n, dtype=np.bool_), np.zeros((n, 4)),
+                   np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, 3)))
+
+    def copy(self) -> "CoreState":
+        return CoreState(*(getattr(self, f.name).copy() for f in fields(self)))
+
+
+@njit(cache=True)
+def _core_step(X, REF, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
+               f_filt, timers, isolated, fdi, W_out, diag):
+    n = X.shape[0]
+    ones = np.ones(4)
+    a0 = np.empty(12)
+    a1 = np.empty(12)
+    inj = np.empty(6)
+    f_raw = np.empty(4)
+    f_app = np.empty(4)
+    gains = np.empty(4)
+    u = np.empty(4)
+    s = np.empty(4)
+    w = np.empty(4)
+    zref = np.empty(3)
+    att = np.empty(3)
+    mode = int(cp[RECONF])
+    use_poly = cp[FDI_METHOD] == 1.0
+    for i in range(n):
+        x = X[i]
+        ref = REF[i]
+        # 1. observer
+        if started[i]:
+            observer_update(x_prev[i], x, w_prev[i], v_est[i], e[i], cp, af, dt, ones, a0, a1, inj)
+        else:
+            for j in range(6):
+                v_est[i, j] = x[2 * j + 1]
+                e[i, j] = 0.0
+            started[i] = True
+        injection(e[i], cp, inj)
+        # 2. FDI
+        if use_poly:
+            loss_by_polynomial(inj, poly, f_raw)
+        else:
+            loss_by_inversion(inj, x, w_prev[i], af, f_raw)
+        fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app)
+        # 3. control
+        phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
+        att[0] = phi_d
+        att[1] = theta_d
+        att[2] = psi_d
+        zref[0] = ref[2]
+        zref[1] = ref[5]
+        zref[2] = ref[8]
+        # Integrators frozen while resting on the ground with nowhere to go.
+        integrate = x[4] > 0.02 or ref[2] > 0.02
+        smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
+        motor_gains(f_app, mode, gains)
+        allocate(u, gains, af, w)
+        for j in range(4):
+            W_out[i, j] = w[j]
+            w_prev[i, j] = w[j]
+            diag[i, D_U + j] = u[j]
+            diag[i, D_FRAW + j] = f_raw[j]
+            diag[i, D_FAPP + j] = f_app[j]
+            diag[i, D_S + j] = s[j]
+        for j in range(3):
+            diag[i, D_ATT + j] = att[j]
+        for j in range(6):
+            diag[i, D_INJ + j] = inj[j]
+        for j in range(12):
+            x_prev[i, j] = x[j]
+
+
+class FlightCore:
+    """The AFTC core for N vehicles sharing one configuration and airframe model."""
+
+    def __init__(self, config: CoreConfig, airframe: Airframe, dt: float):
+        self.config = config
+        self.airframe = airframe
+        self.dt = float(dt)
+        self.cp = config.vector()
+        self.af = airframe.vector()
+        self.poly = config.poly_matrix()
+
+    def step(self, state: CoreState, X: np.ndarray, REF: np.ndarray, t: float,
+             W_out: np.ndarray, diag: np.ndarray) -> None:
+        _core_step(X, REF, float(t), self.dt, self.cp, self.af, self.poly, state.integ,
+                   state.v_est, state.e, state.x_prev, state.w_prev, state.started,
+                   state.f_filt, state.timers, state.isolated, state.fdi, W_out, diag)

@@ -1,0 +1,72 @@
+"""Sliding-mode controller on z, phi, theta, psi: eqs (13)-(15) and (44).
+
+Per channel, with e = q_d - q (notes item 3, error at rate level):
+    s = de + c e
+    u = g^-1(X) [ qdd_d + c de - f~(X) + k sat(s / phi) + ki int(e) ]
+f~ is the model without the gamma (rotor gyroscopic) term, which the paper treats
+as an unmeasured disturbance. The integral (eq 44) sits inside g^-1 so that ki has
+the units of the channel's acceleration per (error x second); it is clamped
+(anti-windup) and frozen while the vehicle rests on the ground.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from firmware_py.airframe import G, IX, IY, IZ, KFAX, KFAY, KFAZ, KFTZ, M
+from firmware_py.core.config import C0, IMAX0, K0, KI0, PHI0
+
+
+@njit(cache=True)
+def sat(v):
+    return min(max(v, -1.0), 1.0)
+
+
+@njit(cache=True)
+def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
+    """Controls U_R = [U1, U2, U3, U4] (N, N.m) for one vehicle; updates integ in place.
+
+    zref = (zd, vzd, azd); att_d = (phi_d, theta_d, psi_d) with zero rate/acc refs.
+    """
+    m = af[M]
+    ix = af[IX]
+    iy = af[IY]
+    iz = af[IZ]
+    p = x[7]
+    q = x[9]
+    r = x[11]
+    # Channel errors and reference accelerations [z, phi, theta, psi].
+    e0 = zref[0] - x[4]
+    de0 = zref[1] - x[5]
+    e1 = att_d[0] - x[6]
+    de1 = -p
+    e2 = att_d[1] - x[8]
+    de2 = -q
+    e3 = att_d[2] - x[10]
+    e3 = math.atan2(math.sin(e3), math.cos(e3))      # shortest way round in yaw
+    de3 = -r
+    # f~(X): the model's drift without the gamma term.
+    f0 = -af[KFTZ] / m * x[5] - af[G]
+    f1 = (iy - iz) / ix * q * r - af[KFAX] / ix * p * abs(p)
+    f2 = (iz - ix) / iy * p * r - af[KFAY] / iy * q * abs(q)
+    f3 = (ix - iy) / iz * p * q - af[KFAZ] / iz * r * abs(r)
+    es = (e0, e1, e2, e3)
+    des = (de0, de1, de2, de3)
+    fs = (f0, f1, f2, f3)
+    acc_ref = (zref[2], 0.0, 0.0, 0.0)
+    v = [0.0, 0.0, 0.0, 0.0]
+    for j in range(4):
+        c = cp[C0 + j]
+        s = des[j] + c * es[j]
+        if integrate:
+            lim = cp[IMAX0 + j]
+            integ[j] = min(max(integ[j] + es[j] * dt, -lim), lim)
+        v[j] = (acc_ref[j] + c * des[j] - fs[j] + cp[K0 + j] * sat(s / cp[PHI0 + j])
+                + cp[KI0 + j] * integ[j])
+        s_out[j] = s
+    tilt = max(math.cos(x[6]) * math.cos(x[8]), 0.5)
+    u_out[0] = max(m / tilt * v[0], 0.0)       # g_z = cos(phi) cos(theta) / m
+    u_out[1] = ix * v[1]                       # g = 1 / Ix (l once, notes item 2)
+    u_out[2] = iy * v[2]
+    u_out[3] = iz * v[3]

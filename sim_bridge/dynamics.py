@@ -1,0 +1,103 @@
+"""Plant physics: the paper's equations integrated as truth, with motors, faults and ground.
+
+The equations of motion are firmware_py.core.quad_model.derivative (eqs 1-11, one
+place for them); here they are integrated by fixed-step RK4, with rotor speeds
+bounded to [0, omega_max], an optional first-order motor lag, the physical motor
+faults (effectiveness, stuck rotor) and ground contact.
+
+Every kernel works on a batch: X has shape (N, 12), rotor arrays (N, 4). A single
+vehicle is N = 1. Compiled with numba so one code path serves both.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from firmware_py.airframe import B, G, M, TAU, WMAX
+from firmware_py.core.quad_model import NX, derivative
+
+# Plant status flags, one per vehicle.
+AIRBORNE, LANDED, CRASHED = 0, 1, 2
+
+
+@njit(cache=True)
+def _rk4(x, w, eff, af, h, k1, k2, k3, k4, tmp):
+    derivative(x, w, eff, af, k1)
+    for j in range(NX):
+        tmp[j] = x[j] + 0.5 * h * k1[j]
+    derivative(tmp, w, eff, af, k2)
+    for j in range(NX):
+        tmp[j] = x[j] + 0.5 * h * k2[j]
+    derivative(tmp, w, eff, af, k3)
+    for j in range(NX):
+        tmp[j] = x[j] + h * k3[j]
+    derivative(tmp, w, eff, af, k4)
+    for j in range(NX):
+        x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def _ground_contact(x, w, eff, af, crash_speed, crash_angle):
+    """Project the state onto z >= 0. Returns the plant status for this vehicle."""
+    if x[4] > 0.0:
+        return AIRBORNE
+    impact = -x[5]
+    tilted = abs(x[6]) > crash_angle or abs(x[8]) > crash_angle
+    if impact > crash_speed or (tilted and impact > 0.1):
+        return CRASHED
+    x[4] = 0.0
+    if x[5] < 0.0:
+        x[5] = 0.0
+    lift = 0.0
+    for i in range(4):
+        lift += af[B] * eff[i] * w[i] * w[i]
+    if lift * math.cos(x[6]) * math.cos(x[8]) <= af[M] * af[G]:
+        # Resting on its legs: the ground holds it flat and still (yaw kept).
+        x[1] = 0.0
+        x[3] = 0.0
+        x[5] = 0.0
+        x[6] = 0.0
+        x[7] = 0.0
+        x[8] = 0.0
+        x[9] = 0.0
+        x[11] = 0.0
+        return LANDED
+    return AIRBORNE
+
+
+@njit(cache=True)
+def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed, crash_angle):
+    """Advance N vehicles by dt with `substeps` RK4 steps, rotor commands held (ZOH).
+
+    X (N,12) state and W (N,4) actual rotor speeds are updated in place; status (N,)
+    holds AIRBORNE/LANDED/CRASHED (a crashed vehicle is frozen). Commands are
+    clipped to [0, omega_max]; with motor_tau > 0 each rotor follows its command
+    as a first-order lag (exact over each substep); a stuck rotor keeps STUCK_W.
+    """
+    n = X.shape[0]
+    h = dt / substeps
+    wmax = af[WMAX]
+    tau = af[TAU]
+    alpha = math.exp(-h / tau) if tau > 0.0 else 0.0
+    k1 = np.empty(NX)
+    k2 = np.empty(NX)
+    k3 = np.empty(NX)
+    k4 = np.empty(NX)
+    tmp = np.empty(NX)
+    w = np.empty(4)
+    for i in range(n):
+        if status[i] == CRASHED:
+            continue
+        for _ in range(substeps):
+            for j in range(4):
+                c = min(max(W_cmd[i, j], 0.0), wmax)
+                W[i, j] = c + alpha * (W[i, j] - c)
+                if STUCK[i, j]:
+                    W[i, j] = STUCK_W[i, j]
+                w[j] = W[i, j]
+            _rk4(X[i], w, EFF[i], af, h, k1, k2, k3, k4, tmp)
+            status[i] = _ground_contact(X[i], w, EFF[i], af, crash_speed, crash_angle)
+            if status[i] == CRASHED:
+                break

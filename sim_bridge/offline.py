@@ -1,0 +1,160 @@
+"""Offline closed loop: the plant and the firmware core in one process, no network.
+
+The simulator owns time and faults: it steps the physics, applies the faults to
+the plant's rotors at their onset, and hands the firmware core the measured state
+only. Whenever faults are given, the same flight without them is flown alongside
+(vehicle 0 faulty, vehicle 1 fault-free) so the deviation can be measured.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.core.config import CoreConfig, load_gains
+from firmware_py.core.flight_core import ND, CoreState, FlightCore
+from firmware_py.core.trajectories import make_trajectory
+from sim_bridge import dynamics
+from sim_bridge.faults import FaultSchedule, MotorFault
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    trajectory: str = "helix"
+    trajectory_params: tuple = ()             # ((name, value), ...)
+    duration_s: float = 100.0
+    faults: tuple[MotorFault, ...] = ()
+    core: CoreConfig = field(default_factory=lambda: CoreConfig(gains=load_gains("default")))
+    airframe: Airframe = field(default_factory=lambda: load_airframe("pelican"))
+    control_hz: float = 500.0
+    physics_substeps: int = 2                 # RK4 steps per control period: 1 kHz
+    log_hz: float = 250.0
+    fault_free_companion: bool = True
+    crash_speed_mps: float = 3.0
+    crash_angle_rad: float = 0.8
+    diverge_pos_m: float = 50.0
+    diverge_angle_rad: float = 1.4
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError("duration must be a finite number of seconds > 0")
+        if not (np.isfinite(self.control_hz) and 10 <= self.control_hz <= 10000):
+            raise ValueError("control rate must be in [10, 10000] Hz")
+        if int(self.physics_substeps) != self.physics_substeps or self.physics_substeps < 1:
+            raise ValueError("physics substeps must be an integer >= 1")
+        ratio = self.control_hz / self.log_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError("log rate must divide the control rate")
+
+    @property
+    def n_vehicles(self) -> int:
+        return 2 if (self.faults and self.fault_free_companion) else 1
+
+
+@dataclass
+class FlightRecord:
+    """What a flight produced, sampled at log_hz. Vehicle 0 is the flight asked for."""
+    config: SimConfig
+    t: np.ndarray            # (T,)
+    x: np.ndarray            # (T, N, 12) true state
+    ref: np.ndarray          # (T, N, 11)
+    w_cmd: np.ndarray        # (T, N, 4) rotor commands from the firmware
+    w: np.ndarray            # (T, N, 4) actual rotor speeds
+    diag: np.ndarray         # (T, N, ND) firmware diagnostics
+    eff_true: np.ndarray     # (T, N, 4) plant truth, for logs and metrics only
+    status: np.ndarray       # (N,) final plant status
+    completed: bool
+    end_reason: str
+    sim_time_s: float
+    wall_time_s: float
+    detected: np.ndarray     # (N,) bool
+    t_detect: np.ndarray     # (N,)
+    isolated: np.ndarray     # (N, 4) bool
+    f_est_final: np.ndarray  # (N, 4)
+
+
+def initial_state(ref0: np.ndarray) -> np.ndarray:
+    """Resting on the ground below the reference's start."""
+    x = np.zeros(12)
+    x[0], x[2] = ref0[0], ref0[1]
+    x[4] = 0.0
+    x[10] = ref0[9]
+    return x
+
+
+def simulate(cfg: SimConfig) -> FlightRecord:
+    wall0 = time.perf_counter()
+    n = cfg.n_vehicles
+    dt = 1.0 / cfg.control_hz
+    steps = int(round(cfg.duration_s * cfg.control_hz))
+    every = int(round(cfg.control_hz / cfg.log_hz))
+    traj = make_trajectory(cfg.trajectory, **dict(cfg.trajectory_params))
+    t_all = np.arange(steps) * dt
+    ref_all = traj(t_all)                                   # (steps, 11)
+    core = FlightCore(cfg.core, cfg.airframe, dt)
+    cstate = CoreState.new(n)
+    af = cfg.airframe.vector()
+
+    X = np.tile(initial_state(ref_all[0]), (n, 1))
+    W = np.zeros((n, 4))
+    W_cmd = np.zeros((n, 4))
+    status = np.full(n, dynamics.LANDED, dtype=np.int64)
+    diag = np.zeros((n, ND))
+    faults = FaultSchedule([list(cfg.faults)] + [[] for _ in range(n - 1)])
+    REF = np.empty((n, ref_all.shape[1]))
+
+    nlog = (steps + every - 1) // every
+    log_t = np.empty(nlog)
+    log_x = np.empty((nlog, n, 12))
+    log_ref = np.empty((nlog, n, ref_all.shape[1]))
+    log_wc = np.empty((nlog, n, 4))
+    log_w = np.empty((nlog, n, 4))
+    log_d = np.empty((nlog, n, ND))
+    log_eff = np.empty((nlog, n, 4))
+
+    completed, reason, k_end, li = True, "duration reached", steps, 0
+    for k in range(steps):
+        t = k * dt
+        faults.apply(t, W)
+        REF[:] = ref_all[k]
+        core.step(cstate, X, REF, t, W_cmd, diag)
+        if k % every == 0:
+            log_t[li] = t
+            log_x[li] = X
+            log_ref[li] = REF
+            log_wc[li] = W_cmd
+            log_w[li] = W
+            log_d[li] = diag
+            log_eff[li] = faults.eff
+            li += 1
+        dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
+                      cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
+        if k % 25 == 0 or k == steps - 1:
+            why = _failure(X, REF, status, cfg)
+            if why:
+                completed, reason, k_end = False, why, k + 1
+                break
+    sl = slice(0, li)
+    return FlightRecord(
+        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
+        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
+        end_reason=reason, sim_time_s=k_end * dt, wall_time_s=time.perf_counter() - wall0,
+        detected=cstate.fdi[:, 0] > 0.5, t_detect=cstate.fdi[:, 1].copy(),
+        isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
+
+
+def _failure(X, REF, status, cfg: SimConfig) -> str:
+    """Why vehicle 0 cannot go on ('' if it can)."""
+    x = X[0]
+    if status[0] == dynamics.CRASHED:
+        return "crashed (hard ground impact)"
+    if not np.all(np.isfinite(x)):
+        return "diverged (non-finite state)"
+    if abs(x[6]) > cfg.diverge_angle_rad or abs(x[8]) > cfg.diverge_angle_rad:
+        return "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad
+    err = np.hypot(np.hypot(x[0] - REF[0, 0], x[2] - REF[0, 1]), x[4] - REF[0, 2])
+    if err > cfg.diverge_pos_m:
+        return "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m
+    return ""
