@@ -86,7 +86,7 @@ class CoreConfig:
     feedforward: bool = True
     angle_max: float = 0.31                     # manufacturer's limit, notes item 7
     # Sliding-mode observer, eqs (16)-(22), channels [vx, vy, vz, p, q, r].
-    obs_l: tuple[float, ...] = (20.0,) * 6      # Luenberger gain (eta), notes item 8
+    obs_l: tuple[float, ...] = (40.0,) * 6      # Luenberger gain (eta), notes item 8
     obs_k: tuple[float, ...] = (0.1, 0.1, 0.1, 0.05, 0.05, 0.05)   # paper's K
     obs_delta: tuple[float, ...] = (0.01,) * 6  # sat() width of v_dis
     # Fault detection and isolation.

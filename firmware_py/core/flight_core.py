@@ -32,7 +32,8 @@ D_INJ = 7        # observer injection v_eq, 6
 D_FRAW = 13      # raw loss estimate, 4
 D_FAPP = 17      # loss used by the reconfiguration, 4
 D_S = 21         # sliding variables, 4
-ND = 25
+D_FFILT = 25     # filtered loss estimate (what detection looks at), 4
+ND = 29
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,7 @@ def _core_step(X, REF, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, sta
             diag[i, D_FRAW + j] = f_raw[j]
             diag[i, D_FAPP + j] = f_app[j]
             diag[i, D_S + j] = s[j]
+            diag[i, D_FFILT + j] = f_filt[i, j]
         for j in range(3):
             diag[i, D_ATT + j] = att[j]
         for j in range(6):
