@@ -64,10 +64,10 @@ class FlightSeries:
 def series_from_record(rec, vehicle: int = 0) -> FlightSeries:
     """A `FlightSeries` from a `sim_bridge.offline.FlightRecord`.
 
-    loss_est is the observer's raw per-motor estimate (diag D_FRAW), loss_true is
+    loss_est is the observer's raw per-motor estimate (diag D_FFILT), loss_true is
     1 - the plant's effectiveness; vehicle 1 (the fault-free companion) has no faults.
     """
-    from firmware_py.core.flight_core import D_ATT, D_FRAW, D_U   # numba only when needed
+    from firmware_py.core.flight_core import D_ATT, D_FFILT, D_U   # numba only when needed
     x, d, cfg = rec.x[:, vehicle], rec.diag[:, vehicle], rec.config
     faults = cfg.faults if vehicle == 0 else ()
     companion = vehicle == 0 and rec.x.shape[1] > 1
@@ -76,7 +76,7 @@ def series_from_record(rec, vehicle: int = 0) -> FlightSeries:
         t=rec.t.copy(), pos=x[:, [0, 2, 4]].copy(), pos_ref=rec.ref[:, vehicle, 0:3].copy(),
         att=x[:, [6, 8, 10]].copy(), att_ref=d[:, D_ATT:D_ATT + 3].copy(),
         controls=d[:, D_U:D_U + 4].copy(), rotor_speeds=rec.w[:, vehicle].copy(),
-        loss_est=d[:, D_FRAW:D_FRAW + 4].copy(), loss_true=1.0 - rec.eff_true[:, vehicle],
+        loss_est=d[:, D_FFILT:D_FFILT + 4].copy(), loss_true=1.0 - rec.eff_true[:, vehicle],
         fault_onsets=[(f.onset_s, f.motor, f.loss) for f in faults],
         label=f"{cfg.trajectory}, {cfg.core.reconfig} reconfiguration, faults: {desc}",
         pos_fault_free=rec.x[:, 1, [0, 2, 4]].copy() if companion else None)

@@ -78,6 +78,8 @@ def summarize(*, t, pos, pos_ref, att, att_ref, rotor_speeds, onset, loss_est, c
         sel = t >= onset
         e = np.abs(loss_est[sel, j] - true_loss)
         ts = t[sel]
+        inside = np.nonzero(e <= EST_TOL)[0]
+        first = float(ts[inside[0]] - onset) if inside.size else None
         outside = np.nonzero(e > EST_TOL)[0]
         if e.size == 0:
             conv = None
@@ -90,7 +92,9 @@ def summarize(*, t, pos, pos_ref, att, att_ref, rotor_speeds, onset, loss_est, c
         i1 = np.searchsorted(t, onset + 1.0)
         fe["true_loss"] = float(true_loss)
         fe["faulty_motor"] = int(faulty_motor)
-        fe["time_to_within_0.05_s"] = conv
+        fe["time_to_first_within_0.05_s"] = first      # from onset
+        fe["time_to_stay_within_0.05_s"] = conv        # from onset, for the rest of the flight
+        fe["max_est_err_after_1s"] = _max(e[ts >= onset + 1.0])
         fe["loss_at_onset_plus_1s"] = float(loss_est[i1, j]) if i1 < len(t) else None
         others = [k for k in range(4) if k != j]
         fe["max_healthy_estimate_after_1s"] = _max(np.abs(loss_est[t >= onset + 1.0][:, others]).ravel())

@@ -91,10 +91,9 @@ def test_plot_rotor_comparison(series, tmp_path):
 
 def test_plot_sweep(tmp_path):
     losses = [0.1, 0.3, 0.5, 0.7]
-    p = figures.plot_sweep(losses,
-                           {"addition": [True, True, True, False], "scaling": [True, True, False, False]},
-                           {"addition": [0.05, 0.1, 0.3, None], "scaling": [0.05, 0.2, None, None]},
-                           tmp_path / "sweep.png", "Loss sweep, helix")
+    survived = {"addition": [True, True, True, False], "scaling": [True, True, False, False]}
+    rms = {"addition": [0.05, 0.1, 0.3, None], "scaling": [0.05, 0.2, None, None]}
+    p = figures.plot_sweep(losses, survived, rms, tmp_path / "sweep.png", "Loss sweep, helix")
     assert_png(p)
 
 

@@ -5,8 +5,9 @@ Per channel, with e = q_d - q (notes item 3, error at rate level):
     u = g^-1(X) [ qdd_d + c de - f~(X) + k sat(s / phi) + ki int(e) ]
 f~ is the model without the gamma (rotor gyroscopic) term, which the paper treats
 as an unmeasured disturbance. The integral (eq 44) sits inside g^-1 so that ki has
-the units of the channel's acceleration per (error x second); it is clamped
-(anti-windup) and frozen while the vehicle rests on the ground.
+the units of the channel's acceleration per (error x second); it integrates only
+inside the boundary layer, is clamped, and is frozen while the vehicle rests on
+the ground.
 """
 from __future__ import annotations
 
@@ -59,7 +60,9 @@ def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
     for j in range(4):
         c = cp[C0 + j]
         s = des[j] + c * es[j]
-        if integrate:
+        # Conditional integration (anti-windup): only inside the boundary layer, where
+        # the loop is linear; a large step does not wind the integral up.
+        if integrate and abs(s) < cp[PHI0 + j]:
             lim = cp[IMAX0 + j]
             integ[j] = min(max(integ[j] + es[j] * dt, -lim), lim)
         v[j] = (acc_ref[j] + c * des[j] - fs[j] + cp[K0 + j] * sat(s / cp[PHI0 + j])
