@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
 
-.PHONY: setup demo test bench reproduce clean
+.PHONY: setup demo test bench reproduce clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_offline.py
+
+clean-cache:  ## numba caches do not notice edits to kernels they call in other files
+	find firmware_py sim_bridge gcs_scripts benchmarks -name "*.nbi" -delete -o -name "*.nbc" -delete
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -157,8 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="the paper's scenarios, figures and report",
                        description="Runs passive/addition/scaling on helix and square, writes PNGs and a markdown report.")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--sweep", action="store_true", help="also sweep the loss 0-90 %% per mode")
-    p.add_argument("--quick", action="store_true", help="skip the slower extra scenarios")
+    p.add_argument("--no-sweep", dest="sweep", action="store_false", help="skip the loss sweep 0-90 %% per mode")
+    p.add_argument("--quick", action="store_true", help="only the six paper scenarios and their figures")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("calibrate", help="fit the paper's polynomial map from observer injection to loss",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from firmware_py.airframe import B, D, IX, IY, IZ, L, M
@@ -24,6 +25,7 @@ from firmware_py.core.config import (FDI_DELAY, FDI_MINALT, FDI_PERSIST, FDI_TAU
 # Sign of the injection on its axis when motor i loses effectiveness.
 POLY_AXIS = (4, 3, 4, 3)          # injection channel: q for motors 1, 3; p for 2, 4
 POLY_SIGN = (-1.0, 1.0, 1.0, -1.0)
+OBSERVABLE_W2 = 100.0**2          # (rad/s)^2: below this a rotor's loss is not estimated
 
 
 @njit(cache=True)
@@ -49,9 +51,11 @@ def loss_by_inversion(inj, x, w, af, out):
     y2 = du1 / (4 * b) - du3 / (2 * bl) - du4 / (4 * d)
     y3 = du1 / (4 * b) + du2 / (2 * bl) + du4 / (4 * d)
     ys = (y0, y1, y2, y3)
+    # A rotor commanded near zero tells nothing about its effectiveness: its estimate
+    # is NaN (unobservable) and the filter holds its last value.
     for i in range(4):
         w2 = w[i] * w[i]
-        out[i] = -ys[i] / w2 if w2 > 100.0 else 0.0
+        out[i] = min(max(-ys[i] / w2, -1.0), 2.0) if w2 > OBSERVABLE_W2 else np.nan
 
 
 @njit(cache=True)
@@ -79,7 +83,8 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
     alpha = dt / (cp[FDI_TAU] + dt)
     for i in range(4):
         if enabled:
-            f_filt[i] += alpha * (f_raw[i] - f_filt[i])
+            if not np.isnan(f_raw[i]):
+                f_filt[i] += alpha * (f_raw[i] - f_filt[i])
             if f_filt[i] > cp[FDI_THR]:
                 timers[i] += dt
             else:
