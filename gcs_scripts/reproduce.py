@@ -28,10 +28,26 @@ SWEEP_LOSSES = tuple(round(0.05 * i, 2) for i in range(19))      # 0 .. 0.90
 SURVIVAL_DEV_M = 1.0
 
 
-def survived(s: dict) -> bool:
-    """Flew to the end and stayed on the path: RMS deviation from the fault-free flight <= 1 m."""
-    dev = s["tracking"]["rms_dev_from_fault_free_m"]
-    return bool(s["completed"] and (dev is None or dev <= SURVIVAL_DEV_M))
+SURVIVAL_YAW_RAD = 0.1
+
+
+def survived(s: dict, hold_yaw: bool = True) -> bool:
+    """Flew to the end and stayed on the path (RMS deviation from the fault-free flight <= 1 m),
+    and, with hold_yaw, kept its heading (yaw error <= 0.1 rad from 5 s after onset)."""
+    t = s["tracking"]
+    dev, yaw = t["rms_dev_from_fault_free_m"], t["max_yaw_err_after_fault_rad"]
+    ok = s["completed"] and (dev is None or dev <= SURVIVAL_DEV_M)
+    if hold_yaw:
+        ok = ok and (yaw is None or yaw <= SURVIVAL_YAW_RAD)
+    return bool(ok)
+
+
+def _largest(losses, flags) -> tuple[float, float | None]:
+    """Largest loss survived before the first loss lost, and that first loss."""
+    first_fail = next((l for l, ok in zip(losses, flags) if not ok), None)
+    largest = max((l for l, ok in zip(losses, flags) if ok and (first_fail is None or l < first_fail)),
+                  default=0.0)
+    return largest, first_fail
 
 
 def scenario(trajectory: str, reconfig: str, faults=(PAPER_FAULT,), duration: float = 100.0,
@@ -191,8 +207,9 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
                 for tr in TRAJECTORIES for mode in MODES for loss in SWEEP_LOSSES]
         res = iter(_map(cfgs))
         md += ["## Largest loss survived (motor 1, onset 40 s, 70 s flights)", "",
-               f"Survived = flew to the end without crash or divergence **and** stayed within an RMS",
-               f"deviation of {SURVIVAL_DEV_M:g} m from the same flight without the fault (after onset).", ""]
+               f"Survived = flew to the end without crash or divergence, stayed within an RMS deviation",
+               f"of {SURVIVAL_DEV_M:g} m from the same flight without the fault (after onset), and kept its",
+               f"heading (yaw error ≤ {SURVIVAL_YAW_RAD:g} rad from 5 s after onset).", ""]
         summary_rows = []
         for tr in TRAJECTORIES:
             surv, rms = {}, {}
@@ -200,14 +217,19 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
                 ss = [next(res) for _ in SWEEP_LOSSES]
                 surv[mode] = [survived(s) for s in ss]
                 rms[mode] = [s["tracking"]["rms_dev_from_fault_free_m"] if s["completed"] else None for s in ss]
-                ok = [l for l, s in zip(SWEEP_LOSSES, surv[mode]) if s]
-                first_fail = next((l for l, s in zip(SWEEP_LOSSES, surv[mode]) if not s), None)
-                largest = max((l for l in ok if first_fail is None or l < first_fail), default=0.0)
+                largest, first_fail = _largest(SWEEP_LOSSES, surv[mode])
+                pos_only, _ = _largest(SWEEP_LOSSES, [survived(s, hold_yaw=False) for s in ss])
                 summary_rows.append([tr, mode, f"{largest * 100:.0f} %",
-                                     f"{first_fail * 100:.0f} %" if first_fail is not None else "none ≤ 90 %"])
+                                     f"{first_fail * 100:.0f} %" if first_fail is not None else "none ≤ 90 %",
+                                     f"{pos_only * 100:.0f} %"])
             figures.plot_sweep(list(SWEEP_LOSSES), surv, rms, fig_dir / f"sweep_{tr}.png",
                                f"{tr}: loss of motor 1 at 40 s")
-        md += [_table(["path", "reconfig", "largest loss survived", "first loss lost"], summary_rows), "",
+        md += [_table(["path", "reconfig", "largest loss survived (heading held)", "first loss lost",
+                       "largest loss with position held, yaw given up"], summary_rows), "",
+               "Beyond about 80 % one rotor cannot balance the others with full attitude control (notes",
+               "item 11). The allocation sheds yaw torque first when rotors saturate, so past that limit",
+               "the vehicle can keep its position while it spins in yaw: a relaxed hover that emerges",
+               "from the saturation priority, not a designed strategy.", "",
                "![sweep helix](figures/sweep_helix.png)", "![sweep square](figures/sweep_square.png)", ""]
 
     md += ["## Where this matches the paper and where it differs", "", MATCH_TEXT, "",
