@@ -196,10 +196,15 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
                _table(["path", "motor", "loss", "inv: motor", "inv: F̂ at +1 s", "inv: max |F̂−F| after +1 s",
                        "poly: motor", "poly: F̂ at +1 s", "poly: max |F̂−F| after +1 s"], rows), "",
                f"Worst error after the first second: inversion {err_inv:.4f}, polynomial {err_poly:.4f}.",
-               "The polynomial is exact only at the trim it was calibrated at (hover); along a path the",
-               "rotor speeds differ, and during the square's corner manoeuvres the single-axis injection",
-               "also carries manoeuvre transients. The inversion uses the rotor commands of the moment and",
-               "is the default.", ""]
+               "Along the helix the inversion is exact to 1e-5 while the polynomial, fitted at hover trim,",
+               "is biased by about 0.006. During the square's corner manoeuvres (10 m steps, rotors at",
+               "their limits, yaw torque shed) the inversion shows short transients on the pitch-axis",
+               "motors 1 and 3, up to 0.5 at 70 % loss: it divides the yaw-channel injection by the small",
+               "drag coefficient d, which amplifies the observer's discretisation error in violent",
+               "manoeuvres. The single-axis polynomial is steadier there (≤ 0.09). Both isolate the right",
+               "motor every time and are within 0.05 one second after onset. The inversion is the default",
+               "(exact in steady flight, any trim, several faults at once); freezing it while rotors",
+               "saturate is left for later.", ""]
 
     # 4. Sweep of the loss per mode.
     if sweep and not quick:
@@ -250,8 +255,8 @@ MATCH_TEXT = """\
   consistent (see above), which the notes anticipated.
 - **Differs.** (1) Scaling does not oscillate here: the paper's Fig. 11 shows rotors 1 and 3
   oscillating under scaling; with a loss estimate that converges smoothly (inversion through the
-  commanded rotor speeds, 20 ms filter) scaling restores the lost control exactly and is the
-  *smoother* of the two, its ripple comparable to addition's. The paper's oscillation is
+  commanded rotor speeds, 20 ms filter) scaling restores the lost control exactly and tracks
+  best of the three after the fault, its rotor ripple comparable to addition's. The paper's oscillation is
   plausibly a property of its estimator (a polynomial of a chattering v_eq feeding 1/(1−F̂),
   whose gain at F = 0.55 is about 5 times the estimate's own noise), not of scaling itself.
   (2) The paper's active controller "handles up to 55 %"; ours survives much larger losses (see
