@@ -16,6 +16,7 @@ from firmware_py.core.calibration import Calibration, bundled_path, calibration_
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.fdi import POLY_AXIS, POLY_SIGN
 from firmware_py.core.flight_core import D_INJ
+from gcs_scripts.files import write_atomic
 from sim_bridge.faults import MotorFault
 from sim_bridge.offline import SimConfig, simulate
 
@@ -50,8 +51,5 @@ def calibrate(out: Path | None = None, losses_step: float = 0.05, max_loss: floa
                       note=f"hover at 2 m, loss injected at {ONSET_S} s, v averaged over the last "
                            f"{AVERAGE_S} s of {DURATION_S} s; loss = polyval(poly, v), degree {DEGREE}")
     path = Path(out) if out else bundled_path()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(calibration_json(cal))
-    tmp.replace(path)
+    write_atomic(path, calibration_json(cal))
     return path

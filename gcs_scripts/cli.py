@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
+
+from gcs_scripts.files import write_atomic
 
 
 class UserError(Exception):
@@ -43,20 +43,6 @@ def _fault(text: str):
         return MotorFault.parse(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write a whole file or nothing: a failed run never leaves half a file behind."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def add_flight_options(p: argparse.ArgumentParser) -> None:
@@ -91,9 +77,6 @@ def sim_config_from(args):
     try:
         core = CoreConfig(gains=load_gains(args.gains), reconfig=args.reconfig,
                           fdi_method=args.fdi, feedforward=not args.paper_position_loop)
-        if args.fdi == "polynomial":
-            from firmware_py.core.calibration import load_calibration
-            core = core.with_(poly=load_calibration().poly)
         return SimConfig(trajectory=args.trajectory, duration_s=args.duration,
                          faults=tuple(args.fault), core=core,
                          airframe=load_airframe("pelican").with_(motor_tau_s=args.motor_tau),

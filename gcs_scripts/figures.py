@@ -64,7 +64,7 @@ class FlightSeries:
 def series_from_record(rec, vehicle: int = 0) -> FlightSeries:
     """A `FlightSeries` from a `sim_bridge.offline.FlightRecord`.
 
-    loss_est is the observer's raw per-motor estimate (diag D_FFILT), loss_true is
+    loss_est is the observer's filtered per-motor estimate (diag D_FFILT), loss_true is
     1 - the plant's effectiveness; vehicle 1 (the fault-free companion) has no faults.
     """
     from firmware_py.core.flight_core import D_ATT, D_FFILT, D_U   # numba only when needed

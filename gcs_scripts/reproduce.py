@@ -9,14 +9,12 @@ import os
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
 
 from firmware_py.core.calibration import load_calibration
 from firmware_py.core.config import CoreConfig, load_gains
 from gcs_scripts import figures
+from gcs_scripts.files import write_atomic
 from gcs_scripts.metrics import clean_json, record_summary
 from sim_bridge.faults import MotorFault
 from sim_bridge.offline import SimConfig, simulate
@@ -154,7 +152,7 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
            "![square rotors by mode](figures/square_rotors_by_mode.png)", ""]
 
     md += ["## Table II and the printed position loop", "",
-           f"With the paper's Table II gains under the rate-level reading of the surface (notes item 3),",
+           "With the paper's Table II gains under the rate-level reading of the surface (notes item 3),",
            f"the fault-free helix ends with: *{t2_sum['end_reason']}* at t = {t2_sum['sim_time_s']:.1f} s.",
            "k_φ = 0.916 rad/s² is the whole roll authority of the switching term, far below what the",
            "position loop asks: roll lags its reference, the position loop winds up against the ±0.31 rad",
@@ -170,15 +168,12 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
 
     # 3. Estimators: the paper's polynomial against the direct inversion.
     if not quick:
-        poly = load_calibration().poly
         cases = [(tr, m, loss) for tr in TRAJECTORIES for m in (1, 2, 3, 4) for loss in (0.2, 0.55, 0.7)]
         cfgs = []
         for method in ("inversion", "polynomial"):
             for tr, m, loss in cases:
-                extra = {"fdi_method": method}
-                if method == "polynomial":
-                    extra["poly"] = poly
-                cfgs.append(scenario(tr, "addition", faults=(MotorFault(m, loss, 40.0),), duration=60.0, **extra))
+                cfgs.append(scenario(tr, "addition", faults=(MotorFault(m, loss, 40.0),), duration=60.0,
+                                     fdi_method=method))
         res = _map(cfgs)
         half = len(cases)
         rows = []
@@ -212,7 +207,7 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
                 for tr in TRAJECTORIES for mode in MODES for loss in SWEEP_LOSSES]
         res = iter(_map(cfgs))
         md += ["## Largest loss survived (motor 1, onset 40 s, 70 s flights)", "",
-               f"Survived = flew to the end without crash or divergence, stayed within an RMS deviation",
+               "Survived = flew to the end without crash or divergence, stayed within an RMS deviation",
                f"of {SURVIVAL_DEV_M:g} m from the same flight without the fault (after onset), and kept its",
                f"heading (yaw error ≤ {SURVIVAL_YAW_RAD:g} rad from 5 s after onset).", ""]
         summary_rows = []
@@ -241,7 +236,7 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
            f"*Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
            f"this report took {time.perf_counter() - wall0:.0f} s to produce.*", ""]
     path = out / "reproduction.md"
-    path.write_text("\n".join(md))
+    write_atomic(path, "\n".join(md))
     return path
 
 

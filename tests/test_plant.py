@@ -128,8 +128,7 @@ def test_fault_schedule_onset_and_stuck():
                                          ("3:0.2", (3, 0.2, 0.0, "loe"))])
 def test_fault_spec_parsing(spec, expect):
     f = MotorFault.parse(spec)
-    assert (f.motor, f.loss, f.onset_s, f.kind) == pytest.approx(expect) if False else \
-        (f.motor, round(f.loss, 9), f.onset_s, f.kind) == expect
+    assert (f.motor, round(f.loss, 9), f.onset_s, f.kind) == expect
 
 
 @pytest.mark.parametrize("bad", ["5:0.5@1", "0:0.5", "1:1.5@3", "1:nan@3", "1:0.5@-1", "x", "1:0.5@inf"])

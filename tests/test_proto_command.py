@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import math
-import random
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
+
+from mavlink_link import Link
 
 VEHICLE = (1, 1)
 GCS = (255, 190)
@@ -15,24 +16,6 @@ OTHER_GCS = (254, 190)
 ARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
 TAKEOFF = mavlink2.MAV_CMD_NAV_TAKEOFF
 REPOSITION = mavlink2.MAV_CMD_DO_REPOSITION
-
-
-class Link:
-    """Pack with the sender's MAVLink, parse with the receiver's; optional seeded loss."""
-
-    def __init__(self, src: tuple[int, int], loss: float = 0.0, seed: int = 0) -> None:
-        self.tx = mavlink2.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
-        self.rx = mavlink2.MAVLink(None)
-        self.loss, self.rng = loss, random.Random(seed)
-
-    def carry(self, msgs: list) -> list:
-        out = []
-        for msg in msgs:
-            [decoded] = self.rx.parse_buffer(msg.pack(self.tx))
-            assert decoded.get_type() == msg.get_type()
-            if not (self.loss and self.rng.random() < self.loss):
-                out.append(decoded)
-        return out
 
 
 def long(command: int, *params: float, confirmation: int = 0, target=VEHICLE):

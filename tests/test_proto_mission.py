@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import random
 from dataclasses import dataclass
 
 import pytest
@@ -13,32 +12,12 @@ from firmware_py.mavlink.mission import (
     TransferFailed, validate_item,
 )
 
+from mavlink_link import Link
+
 VEHICLE = (1, 1)
 GCS = (255, 190)
 OTHER_GCS = (254, 190)
 DT = 0.05
-
-
-class Link:
-    """One direction: pack with the sender's MAVLink, parse with the receiver's,
-    optionally dropping a fraction of the messages (seeded)."""
-
-    def __init__(self, src: tuple[int, int], loss: float = 0.0, seed: int = 0) -> None:
-        self.tx = mavlink2.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
-        self.rx = mavlink2.MAVLink(None)
-        self.loss, self.rng = loss, random.Random(seed)
-        self.dropped = 0
-
-    def carry(self, msgs: list) -> list:
-        out = []
-        for msg in msgs:
-            decoded = self.rx.parse_buffer(msg.pack(self.tx)) or []
-            assert len(decoded) == 1 and decoded[0].get_type() == msg.get_type()
-            if self.loss and self.rng.random() < self.loss:
-                self.dropped += 1
-            else:
-                out.append(decoded[0])
-        return out
 
 
 def make_items(n: int) -> list[MissionItem]:

@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import json
 import math
-import random
 import struct
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware_py.mavlink.params import ParamChanged, ParamDef, ParamProtocol, ParamTable
+
+from mavlink_link import Link
 
 VEHICLE = (1, 1)
 GCS = (255, 190)
@@ -27,24 +28,6 @@ EXAMPLE = [
 
 def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
-
-
-class Link:
-    """Pack with the sender's MAVLink, parse with the receiver's; optional seeded loss."""
-
-    def __init__(self, src: tuple[int, int], loss: float = 0.0, seed: int = 0) -> None:
-        self.tx = mavlink2.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
-        self.rx = mavlink2.MAVLink(None)
-        self.loss, self.rng = loss, random.Random(seed)
-
-    def carry(self, msgs: list) -> list:
-        out = []
-        for msg in msgs:
-            [decoded] = self.rx.parse_buffer(msg.pack(self.tx))
-            assert decoded.get_type() == msg.get_type()
-            if not (self.loss and self.rng.random() < self.loss):
-                out.append(decoded)
-        return out
 
 
 def make() -> tuple[ParamTable, ParamProtocol]:

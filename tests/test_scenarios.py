@@ -1,5 +1,4 @@
 """The paper's scenarios through the offline closed loop, asserted on the issue's figures."""
-import numpy as np
 import pytest
 
 from firmware_py.core.config import CoreConfig, load_gains

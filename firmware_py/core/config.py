@@ -6,11 +6,13 @@ Channel order for the SMC is [z, phi, theta, psi] as in the paper's Table II.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+
+from firmware_py.core.calibration import load_calibration
 
 RECONFIG_MODES = ("none", "addition", "scaling")
 FDI_METHODS = ("inversion", "polynomial")
@@ -98,7 +100,9 @@ class CoreConfig:
     fdi_method: str = "inversion"
     reconfig: str = "addition"
     max_applied_loss: float = 0.95
-    poly: tuple[tuple[float, ...], ...] = field(default=((0.0,),) * 4)  # per motor, highest first
+    # Polynomial loss map per motor, highest power first; None: the bundled calibration
+    # (read only when fdi_method is "polynomial").
+    poly: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         if self.reconfig not in RECONFIG_MODES:
@@ -144,8 +148,13 @@ class CoreConfig:
 
     def poly_matrix(self) -> np.ndarray:
         """Polynomial coefficients per motor, padded to one width (highest power first)."""
-        deg = max(len(p) for p in self.poly)
+        poly = self.poly
+        if poly is None:
+            if self.fdi_method != "polynomial":
+                return np.zeros((4, 1))
+            poly = load_calibration().poly
+        deg = max(len(p) for p in poly)
         out = np.zeros((4, deg))
-        for i, p in enumerate(self.poly):
+        for i, p in enumerate(poly):
             out[i, deg - len(p):] = p
         return out
