@@ -1,0 +1,74 @@
+"""The HIL link between the plant (aftc-sim) and the autopilot: message codec.
+
+Plant -> autopilot: ODOMETRY, the full state at float32 precision
+  frame_id MAV_FRAME_LOCAL_NED (position), child_frame_id MAV_FRAME_LOCAL_NED
+  (velocity in the local frame, not the body), q attitude (w, x, y, z) NED/FRD,
+  rollspeed/pitchspeed/yawspeed FRD body rates, time_usec the plant's clock.
+  (HIL_STATE_QUATERNION carries velocities as int16 cm/s: too coarse.)
+Autopilot -> plant: HIL_ACTUATOR_CONTROLS, controls[0..3] = rotor speed / W_MAX
+  (linear in rotor speed, as PX4's Gazebo motor model: Omega = u * W_MAX),
+  time_usec echoing the state it answers, mode with MAV_MODE_FLAG_SAFETY_ARMED,
+  flags HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP in lockstep.
+
+Everything converted here once; both processes use these functions.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_py.frames import NedState, euler_from_quaternion, quaternion_from_euler, state_from_ned, state_to_ned
+from firmware_py.mavlink.dialect import aftc
+
+NAN21 = [math.nan] * 21
+LOCKSTEP = aftc.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+ARMED = aftc.MAV_MODE_FLAG_SAFETY_ARMED
+N_CONTROLS = 16
+
+
+def odometry_message(time_usec: int, x) -> aftc.MAVLink_odometry_message:
+    """The plant's state (paper frame, 12) as ODOMETRY."""
+    s = state_to_ned(x)
+    return aftc.MAVLink_odometry_message(
+        int(time_usec), aftc.MAV_FRAME_LOCAL_NED, aftc.MAV_FRAME_LOCAL_NED,
+        s.pos[0], s.pos[1], s.pos[2], quaternion_from_euler(*s.euler),
+        s.vel[0], s.vel[1], s.vel[2], s.rates[0], s.rates[1], s.rates[2],
+        NAN21, NAN21, 0, aftc.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def state_from_odometry(msg, psi_near: float | None = None) -> np.ndarray:
+    """ODOMETRY -> paper state (12). ValueError if a field is not finite or frames differ."""
+    if msg.frame_id != aftc.MAV_FRAME_LOCAL_NED or msg.child_frame_id != aftc.MAV_FRAME_LOCAL_NED:
+        raise ValueError("ODOMETRY frames must both be MAV_FRAME_LOCAL_NED")
+    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed,
+              msg.yawspeed, *msg.q)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("ODOMETRY has a non-finite field")
+    ned = NedState((msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), euler_from_quaternion(msg.q),
+                   (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+    return state_from_ned(ned, psi_near)
+
+
+def actuator_message(time_usec: int, w_cmd, w_max: float, armed: bool,
+                     lockstep: bool) -> aftc.MAVLink_hil_actuator_controls_message:
+    """Rotor speed commands (rad/s, 4) as HIL_ACTUATOR_CONTROLS."""
+    controls = [0.0] * N_CONTROLS
+    for i in range(4):
+        controls[i] = min(1.0, max(0.0, float(w_cmd[i]) / w_max))
+    mode = ARMED if armed else 0
+    return aftc.MAVLink_hil_actuator_controls_message(
+        int(time_usec), controls, mode, LOCKSTEP if lockstep else 0)
+
+
+def rotor_commands(msg, w_max: float) -> np.ndarray:
+    """HIL_ACTUATOR_CONTROLS -> rotor speed commands (rad/s, 4); NaN or out of [0, 1] clamps."""
+    out = np.empty(4)
+    for i in range(4):
+        u = msg.controls[i]
+        out[i] = 0.0 if not math.isfinite(u) else min(1.0, max(0.0, u)) * w_max
+    return out
+
+
+def is_armed(msg) -> bool:
+    return bool(msg.mode & ARMED)
