@@ -72,3 +72,6 @@ def rotor_commands(msg, w_max: float) -> np.ndarray:
 
 def is_armed(msg) -> bool:
     return bool(msg.mode & ARMED)
+
+# The plant is a component of the vehicle's system (same system id).
+PLANT_COMPID = aftc.MAV_COMP_ID_USER1
