@@ -16,7 +16,7 @@ from firmware_py.core.calibration import Calibration, bundled_path, calibration_
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.fdi import POLY_AXIS, POLY_SIGN
 from firmware_py.core.flight_core import D_INJ
-from gcs_scripts.files import write_atomic
+from firmware_py.files import write_atomic
 from sim_bridge.faults import MotorFault
 from sim_bridge.offline import SimConfig, simulate
 

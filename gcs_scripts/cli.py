@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-from gcs_scripts.files import write_atomic
+from firmware_py.files import write_atomic
 
 
 class UserError(Exception):

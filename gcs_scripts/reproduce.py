@@ -14,7 +14,7 @@ from pathlib import Path
 from firmware_py.core.calibration import load_calibration
 from firmware_py.core.config import CoreConfig, load_gains
 from gcs_scripts import figures
-from gcs_scripts.files import write_atomic
+from firmware_py.files import write_atomic
 from gcs_scripts.metrics import clean_json, record_summary
 from sim_bridge.faults import MotorFault
 from sim_bridge.offline import SimConfig, simulate

@@ -26,13 +26,14 @@ import json
 import math
 import os
 import struct
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from firmware_py.files import write_atomic
 
 from .wire import Message, addressed_to, statustext, text
 
@@ -149,23 +150,9 @@ class ParamTable:
         return {d.name: v for d, v in zip(self._defs, self._values)}
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write atomically: temp file in the same directory, fsync, os.replace.
-
-        A crash leaves either the old file or the new one, never a torn one.
-        """
-        path = Path(path)
+        """Write atomically: a crash leaves either the old file or the new one."""
         data = {"version": FILE_VERSION, "params": self.values()}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(data, f, indent=1, allow_nan=False)
-                f.write("\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
 
     def load(self, path: str | os.PathLike[str]) -> list[str]:
         """Apply the valid entries of a saved file; return warnings for the rest.
