@@ -1,0 +1,301 @@
+"""`aftc-autopilot`: the asyncio shell of the autopilot. It only moves bytes and time.
+
+Three UDP endpoints (GCS, API, HIL), one TaskGroup: a service task sleeping until
+the node's next deadline, and in real time a control loop scheduled on
+start + n * period that counts overruns and never bursts to catch up. In lockstep
+there is no loop: each plant state is answered inside the datagram callback.
+SIGINT / SIGTERM stop everything, the parameter file already being up to date
+(written atomically on every change).
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from firmware_py.airframe import load_airframe
+from firmware_py.core.config import load_gains
+from firmware_py.files import write_atomic
+from firmware_py.frames import Home
+from firmware_py.mavlink import ports
+from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
+from firmware_py.mavlink.params import ParamTable
+from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
+from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
+
+log = logging.getLogger("aftc.autopilot")
+
+
+class UserError(Exception):
+    """A bad flag or file: one line on stderr, exit 2."""
+
+
+def _addr(text: str, flag: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        p = -1
+    if not sep or not host or not 0 <= p <= 65535:
+        raise UserError(f"{flag}: expected HOST:PORT, got {text!r}")
+    return host, p
+
+
+def _home(text: str) -> Home:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+        return Home(lat, lon, alt)
+    except ValueError as err:
+        raise UserError(f"--home: expected LAT,LON,ALT: {err}") from None
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="aftc-autopilot", description=__doc__.split("\n")[0])
+    p.add_argument("--instance", type=int, default=0, help="N: sysid 1+N, ports offset by N")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="the plant's timestamps drive the clock")
+    clock.add_argument("--speedup", type=float, default=1.0, help="real-time factor (default 1)")
+    p.add_argument("--gcs", help="GCS address (default 127.0.0.1:14550)")
+    p.add_argument("--gcs-bind", help="local GCS-link address (default 127.0.0.1:18570+N)")
+    p.add_argument("--api", help="API client address, or 'none' (default 127.0.0.1:14540+N)")
+    p.add_argument("--api-bind", help="local API-link address (default 127.0.0.1:14580+N)")
+    p.add_argument("--hil-bind", help="HIL address the plant sends to (default 127.0.0.1:4560+N)")
+    p.add_argument("--home", default="47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL")
+    p.add_argument("--airframe", default="pelican", help="bundled airframe or JSON file")
+    p.add_argument("--gains", help="SMC gains: bundled name (default, table2) or JSON file; "
+                                   "sets the SMC_* parameters")
+    p.add_argument("--data-dir", help="where parameters and the signing key persist "
+                                      "(default ~/.local/state/aftc-sitl/instance-N)")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
+    p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    add_param_arguments(p)
+    args = p.parse_args(argv)
+    n = args.instance
+    if not 0 <= n <= ports.MAX_INSTANCE:
+        p.error(f"--instance must be within 0..{ports.MAX_INSTANCE}")
+    if not (math.isfinite(args.speedup) and 0.01 <= args.speedup <= 100):
+        p.error("--speedup must be within [0.01, 100]")
+    return args
+
+
+def _data_dir(args) -> Path:
+    if args.data_dir:
+        return Path(args.data_dir)
+    base = os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state"
+    return Path(base) / "aftc-sitl" / f"instance-{args.instance}"
+
+
+class _Datagrams(asyncio.DatagramProtocol):
+    def __init__(self, handler):
+        self.handler = handler
+        self.errors = 0
+
+    def datagram_received(self, data, addr):
+        self.handler(data, addr)
+
+    def error_received(self, exc):       # e.g. ICMP port unreachable: nobody on 14550 yet
+        self.errors += 1
+
+
+class Shell:
+    def __init__(self, args):
+        self.args = args
+        n = args.instance
+        self.sysid = ports.sysid_of(n)
+        self.lockstep = args.lockstep
+        self.speedup = 1.0 if args.lockstep else args.speedup
+        lo = ports.LOOPBACK
+        self.gcs_peer = _addr(args.gcs, "--gcs") if args.gcs else (lo, ports.GCS_PORT)
+        self.gcs_bind = _addr(args.gcs_bind, "--gcs-bind") if args.gcs_bind else (lo, ports.LOCAL_GCS_PORT + n)
+        self.api_peer = None if args.api == "none" else (
+            _addr(args.api, "--api") if args.api else (lo, ports.API_PORT + n))
+        self.api_bind = _addr(args.api_bind, "--api-bind") if args.api_bind else (lo, ports.LOCAL_API_PORT + n)
+        self.hil_bind = _addr(args.hil_bind, "--hil-bind") if args.hil_bind else (lo, ports.HIL_PORT + n)
+        self.home = _home(args.home)
+        try:
+            self.airframe = load_airframe(args.airframe)
+        except (OSError, ValueError) as err:
+            raise UserError(f"--airframe: {err}") from None
+        self.data_dir = _data_dir(args)
+        self.params_path = self.data_dir / "params.json"
+        self.key_path = self.data_dir / "signing_key"
+        self.table = ParamTable(PARAMS)
+        for warning in self.table.load(self.params_path):
+            log.warning("%s", warning)
+        if args.gains:
+            try:
+                values = gains_values(load_gains(args.gains))
+            except (OSError, ValueError) as err:
+                raise UserError(f"--gains: {err}") from None
+            for name, value in values.items():
+                if (reason := self.table.set(name, value)) is not None:
+                    raise UserError(f"--gains: {name} = {value}: {reason}")
+        errors = params_from_args(args, self.table)
+        if errors:
+            raise UserError(errors[0])
+        key = None
+        if args.signing_key:
+            try:
+                key = signing_key(args.signing_key)
+            except ValueError as err:
+                raise UserError(f"--signing-key: {err}") from None
+        elif self.key_path.exists():
+            try:
+                key = bytes.fromhex(self.key_path.read_text().strip())
+            except ValueError:
+                log.warning("%s: not a hex key, ignored", self.key_path)
+        self.key = key
+        self.overruns = 0
+        self.periods = 0
+        self.lateness: list[float] = []
+
+    def _save_params(self) -> None:
+        try:
+            self.table.save(self.params_path)
+        except OSError as err:
+            log.error("cannot save parameters to %s: %s", self.params_path, err)
+
+    def _save_key(self, key: bytes | None) -> None:
+        try:
+            if key is None:
+                self.key_path.unlink(missing_ok=True)
+            else:
+                write_atomic(self.key_path, key.hex() + "\n")
+        except OSError as err:
+            log.error("cannot save the signing key: %s", err)
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        gcs = Link("gcs", self.sysid, COMPID, 0, self.gcs_peer)
+        links = [gcs]
+        if self.api_peer is not None:
+            links.append(Link("api", self.sysid, COMPID, 1, self.api_peer))
+        hil = Link("hil", self.sysid, COMPID, 2, None)
+        stamp = signing_timestamp(time.time())
+        for link in links:
+            link.set_key(self.key, stamp)
+        node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup),
+                             self.table, links, hil, loop.time(), time.time())
+        node.on_params_changed = self._save_params
+        node.on_signing_key = self._save_key
+        self.node = node
+        transports = {}
+
+        def flush():
+            for link, frame, dest in node.datagrams_to_send():
+                try:
+                    transports[link.name].sendto(frame, dest)
+                    link.stats.sent += 1
+                except OSError:
+                    link.stats.send_errors += 1
+
+        def on_gcs(link):
+            def handler(data, addr):
+                node.receive_gcs(link, data, addr, loop.time())
+                flush()
+            return handler
+
+        def on_hil(data, addr):
+            node.receive_hil(data, addr, loop.time())
+            flush()
+
+        try:
+            binds = [(gcs, self.gcs_bind, on_gcs(gcs))]
+            if len(links) > 1:
+                binds.append((links[1], self.api_bind, on_gcs(links[1])))
+            binds.append((hil, self.hil_bind, on_hil))
+            for link, bind, handler in binds:
+                tr, _ = await loop.create_datagram_endpoint(lambda h=handler: _Datagrams(h), local_addr=bind)
+                transports[link.name] = tr
+        except OSError as err:
+            for tr in transports.values():
+                tr.close()
+            raise UserError(f"cannot bind {bind[0]}:{bind[1]}: {err.strerror}") from None
+        log.info("sysid %d: GCS %s:%d, HIL %s:%d, %s", self.sysid, *self.gcs_bind, *self.hil_bind,
+                 "lockstep" if self.lockstep else f"real time x{self.speedup:g}")
+
+        stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+
+        async def service():
+            while True:
+                await asyncio.sleep(max(0.0, node.get_timer(loop.time()) - loop.time()))
+                node.service(loop.time())
+                flush()
+
+        async def control():
+            period = node.dt / self.speedup
+            start = loop.time()
+            n = 0
+            while True:
+                n += 1
+                target = start + n * period
+                await asyncio.sleep(max(0.0, target - loop.time()))
+                now = loop.time()
+                late = now - target
+                if late > period:                      # missed whole periods: skip, never burst
+                    skipped = int(late / period)
+                    self.overruns += skipped
+                    n += skipped
+                self.periods += 1
+                if len(self.lateness) < 1_000_000:
+                    self.lateness.append(late)
+                node.tick(now)
+                flush()
+
+        class _Stop(Exception):
+            pass
+
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(service())
+                if not self.lockstep:
+                    tg.create_task(control())
+                await stop.wait()
+                raise _Stop
+        except* _Stop:
+            pass
+        finally:
+            for tr in transports.values():
+                tr.close()
+
+    def summary(self) -> str:
+        node = getattr(self, "node", None)
+        if node is None:
+            return "aftc-autopilot: not started"
+        parts = [f"periods {node.ticks}", f"states {node.stats['states']}"]
+        if not self.lockstep and self.lateness:
+            late = sorted(self.lateness)
+            parts.append(f"overruns {self.overruns} p99 lateness {1e3 * late[int(0.99 * (len(late) - 1))]:.3f} ms")
+        for link in node.links + [node.hil]:
+            s = link.stats
+            parts.append(f"{link.name}: rx {s.received} tx {s.sent} bad {s.bad_frames} "
+                         f"badsig {s.bad_signature} unknown {s.unknown_ids} foreign {s.not_for_us}")
+        return "aftc-autopilot: " + ", ".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s")
+    try:
+        shell = Shell(args)
+        asyncio.run(shell.run())
+    except UserError as err:
+        print(f"aftc-autopilot: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    print(shell.summary(), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,454 @@
+"""The autopilot's MAVLink node without I/O: links, protocols, routing and the vehicle.
+
+Datagrams and times in (`receive_gcs`, `receive_hil`, `tick`, `service`), datagrams
+out (`datagrams_to_send`), next deadline (`get_timer`, wall clock). The asyncio
+shell (`autopilot.py`) only moves bytes and time.
+
+Clocks:
+- vehicle time: the plant's timestamps in lockstep, the loop's own schedule in
+  real time. The controller, navigator and FDI run on it.
+- link time: advances by max(vehicle time elapsed, wall time elapsed), so telemetry
+  streams are paced in simulated time when a lockstep flight runs faster than real
+  time (a log gets its 50 Hz per simulated second) and still flow while the plant's
+  clock stands still (disarmed on the ground). Protocol timeouts run on it too.
+- wall time: failsafes (a GCS sends heartbeats in wall time, whatever the speed).
+
+Routing (a MAVLink router's rules): frames for the plant's component go to the HIL
+link untouched; what the plant sends other than its state (acks, STATUSTEXT,
+AFTC_PLANT_TRUTH) is relayed to the GCS links without being interpreted; frames
+for other systems are dropped and counted. Replies to a request go to the link it
+came from; timer-driven output and telemetry go to every GCS link.
+
+Fault commands sent to the autopilot (compid 1) are forwarded to the plant as the
+autopilot's own COMMAND_LONG and the GCS is acked IN_PROGRESS, then with the
+plant's answer. The vehicle never sees their parameters.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py import commander
+from firmware_py.airframe import Airframe
+from firmware_py.frames import Home
+from firmware_py.mavlink import hil, modes, telemetry
+from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
+from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.link import Addr, Link, signing_timestamp
+from firmware_py.mavlink.mission import CurrentChanged, MissionCleared, MissionProtocol, MissionUploaded
+from firmware_py.mavlink.params import ParamChanged, ParamProtocol, ParamTable
+from firmware_py.mavlink.streams import StreamScheduler
+from firmware_py.mavlink.wire import statustext
+from firmware_py.parameters import core_config_from, failsafe_settings_from, nav_settings_from
+from firmware_py.vehicle import Vehicle, VehicleConfig
+
+log = logging.getLogger("aftc.autopilot")
+
+COMPID = aftc.MAV_COMP_ID_AUTOPILOT1
+PLANT_COMMANDS = (aftc.MAV_CMD_AFTC_INJECT_MOTOR_FAULT, aftc.MAV_CMD_AFTC_CLEAR_MOTOR_FAULTS,
+                  aftc.MAV_CMD_INJECT_FAILURE)
+PLANT_ACK_TIMEOUT_S = 0.5
+PLANT_ACK_RETRIES = 3
+SERVICE_PERIOD_S = 0.01          # wall: how often the shell should call service() at least
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    sysid: int
+    lockstep: bool
+    airframe: Airframe
+    home: Home
+    speedup: float = 1.0
+
+
+@dataclass
+class _PendingPlantCommand:
+    sender: tuple[int, int]
+    msg: object
+    deadline: float
+    tries: int
+
+
+def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> VehicleConfig:
+    values = table.values()
+    return VehicleConfig(core=core_config_from(values), airframe=airframe,
+                         nav=nav_settings_from(values), failsafe=failsafe_settings_from(values),
+                         home=home, control_hz=float(values["LOOP_RATE"]),
+                         arm_checks=bool(values["COM_ARM_CHECKS"]))
+
+
+class AutopilotNode:
+    def __init__(self, cfg: NodeConfig, table: ParamTable, gcs_links: list[Link], hil_link: Link,
+                 wall_now: float, unix_now: float):
+        self.cfg = cfg
+        self.table = table
+        self.links = gcs_links
+        self.hil = hil_link
+        self.vehicle = Vehicle(vehicle_config(table, cfg.airframe, cfg.home))
+        self.dt = self.vehicle.dt
+        self.params = ParamProtocol(table, cfg.sysid, COMPID)
+        self.mission = MissionProtocol(cfg.sysid, COMPID)
+        self.commands = CommandDispatcher(cfg.sysid, COMPID)
+        self.streams = StreamScheduler()
+        self._out: list[tuple[Link, bytes, Addr]] = []
+        self._wall0 = self._wall_last = wall_now
+        self._link_now = 0.0
+        self._sim_last = 0.0
+        self._unix0 = unix_now
+        self.plant_addr: Addr | None = None
+        self._last_state_wall: float | None = None
+        self._last_t_usec = -1
+        self._last_armed = False
+        self._newest: tuple[int, np.ndarray] | None = None
+        self._w = np.zeros(4)
+        self._gcs_seen: float | None = None
+        self._pending: dict[int, _PendingPlantCommand] = {}
+        self.ticks = 0
+        self.stats = {"states": 0, "stale_states": 0, "bad_states": 0, "foreign": 0,
+                      "relayed": 0, "routed_to_plant": 0}
+        commander.register(self)
+        for c in PLANT_COMMANDS:
+            self.commands.register(c, self._route_to_plant)
+        d = self.commands
+        d.register(aftc.MAV_CMD_REQUEST_MESSAGE, self._request_message)
+        d.register(aftc.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                   lambda cmd: self._reply(telemetry.autopilot_version(cfg.sysid)))
+        d.register(aftc.MAV_CMD_GET_HOME_POSITION,
+                   lambda cmd: self._reply(*telemetry.BUILDERS["HOME_POSITION"](self.vehicle.snapshot())))
+        d.register(aftc.MAV_CMD_SET_MESSAGE_INTERVAL, self._set_interval)
+        d.register(aftc.MAV_CMD_GET_MESSAGE_INTERVAL, self._get_interval)
+        self._post_ack: list = []
+        self._reply_link: Link | None = None
+
+    # ---- clocks ----------------------------------------------------------------
+    @property
+    def link_now(self) -> float:
+        return self._link_now
+
+    def _advance(self, wall: float, sim: float | None = None) -> None:
+        d_wall = max(0.0, wall - self._wall_last)
+        d_sim = 0.0
+        if sim is not None:
+            d_sim = max(0.0, sim - self._sim_last)
+            self._sim_last = sim
+        self._wall_last = max(self._wall_last, wall)
+        self._link_now += max(d_wall, d_sim)
+
+    # ---- input: ground stations --------------------------------------------------
+    def receive_gcs(self, link: Link, data: bytes, addr: Addr, wall: float) -> None:
+        self._advance(wall)
+        for msg in link.receive(data, addr, wall):
+            self._on_gcs_message(link, msg, wall)
+        self._flush(link)
+
+    def _on_gcs_message(self, link: Link, msg, wall: float) -> None:
+        sysid = self.cfg.sysid
+        kind = msg.get_type()
+        target_sys = getattr(msg, "target_system", 0)
+        target_comp = getattr(msg, "target_component", 0)
+        if kind == "HEARTBEAT":
+            if msg.type == aftc.MAV_TYPE_GCS:
+                if self._gcs_seen is not None and not self.vehicle.gcs_ok:
+                    self._text(aftc.MAV_SEVERITY_INFO, "GCS link regained")
+                self._gcs_seen = wall
+                self.vehicle.gcs_ok = True
+            return
+        if target_sys not in (0, sysid):
+            link.stats.not_for_us += 1
+            return
+        if target_comp == hil.PLANT_COMPID:
+            self._to_plant(msg.get_msgbuf())
+            return
+        if target_comp not in (0, COMPID):
+            link.stats.not_for_us += 1
+            return
+        if kind == "SETUP_SIGNING":
+            self._setup_signing(msg)
+            return
+        if kind == "REQUEST_DATA_STREAM":
+            self.streams.request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)
+            return
+        if kind == "SET_MODE":
+            name = modes.mode_from_custom(msg.custom_mode)
+            reason = self.vehicle.set_mode(name) if name else "mode not supported"
+            if reason:
+                self._text(aftc.MAV_SEVERITY_WARNING, f"SET_MODE: {reason}")
+            return
+        now = self._link_now
+        self._reply_link = link
+        self.params.receive(msg, now)
+        self.mission.receive(msg, now)
+        self.commands.receive(msg, now)
+        self._reply_link = None
+        self._drain_protocol_events()
+
+    def _setup_signing(self, msg) -> None:
+        key = bytes(msg.secret_key)
+        stamp = max(msg.initial_timestamp, signing_timestamp(self._unix0 + self._wall_last - self._wall0))
+        for link in self.links:
+            link.set_key(key, stamp)
+        self._text(aftc.MAV_SEVERITY_NOTICE, "Signing " + ("enabled" if any(key) else "disabled"))
+        self.on_signing_key(key if any(key) else None)
+
+    def on_signing_key(self, key: bytes | None) -> None:
+        """Overridden by the shell to persist the key."""
+
+    # ---- input: the plant ----------------------------------------------------------
+    def receive_hil(self, data: bytes, addr: Addr, wall: float) -> None:
+        for msg in self.hil.receive(data, addr, wall):
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.cfg.sysid, hil.PLANT_COMPID):
+                self.stats["foreign"] += 1
+                continue
+            self.plant_addr = addr
+            kind = msg.get_type()
+            if kind == "ODOMETRY":
+                self._on_state(msg, wall)
+            elif (kind == "COMMAND_ACK" and msg.target_system == self.cfg.sysid
+                  and msg.target_component == COMPID):
+                self._on_plant_ack(msg)
+            else:
+                self.stats["relayed"] += 1
+                frame = msg.get_msgbuf()
+                for link in self.links:
+                    for dest in link.destinations(wall):
+                        self._out.append((link, link.relay(frame), dest))
+
+    def _on_state(self, msg, wall: float) -> None:
+        v = self.vehicle
+        try:
+            x = hil.state_from_odometry(msg, None if v.x is None else float(v.x[10]))
+        except ValueError:
+            self.stats["bad_states"] += 1
+            return
+        self.stats["states"] += 1
+        self._last_state_wall = wall
+        if not v.plant_ok and v.x is not None:
+            self._text(aftc.MAV_SEVERITY_INFO, "Plant state regained")
+        t_usec = int(msg.time_usec)
+        if not self.cfg.lockstep:
+            self._newest = (t_usec, x)
+            v.plant_ok = True
+            return
+        if v.armed and self._last_armed and t_usec == self._last_t_usec:
+            self.stats["stale_states"] += 1          # a resend: answer again, do not re-run
+        elif v.armed and t_usec < self._last_t_usec:
+            self.stats["stale_states"] += 1
+            return
+        else:
+            self._w = v.control(t_usec * 1e-6, x).copy()
+            self._last_t_usec, self._last_armed = t_usec, v.armed
+            self.ticks += 1
+        self._send_actuators(t_usec)
+        self._advance(wall, t_usec * 1e-6)
+        self._after_control(wall)
+
+    def tick(self, wall: float) -> None:
+        """One real-time control period (the shell calls it on its schedule)."""
+        v = self.vehicle
+        t = self.ticks * self.dt
+        self.ticks += 1
+        if self._newest is not None:
+            t_usec, x = self._newest
+            if v.plant_ok:                 # else hold the last command (FS_PLANT_ACTION)
+                self._w = v.control(t, x).copy()
+            self._send_actuators(t_usec)
+        self._advance(wall, t)
+        self._after_control(wall)
+
+    def _send_actuators(self, t_usec: int) -> None:
+        if self.plant_addr is None:
+            return
+        msg = hil.actuator_message(t_usec, self._w, self.cfg.airframe.omega_max_rad_s,
+                                   self.vehicle.armed, self.cfg.lockstep)
+        self._out.append((self.hil, self.hil.pack(msg), self.plant_addr))
+
+    def _to_plant(self, frame: bytes) -> None:
+        if self.plant_addr is None:
+            return
+        self.stats["routed_to_plant"] += 1
+        self._out.append((self.hil, frame, self.plant_addr))
+
+    # ---- fault commands, routed to the plant -----------------------------------------
+    def _route_to_plant(self, cmd: Command) -> Outcome:
+        if self.plant_addr is None:
+            raise CommandDenied("plant not connected")
+        if cmd.command == aftc.MAV_CMD_INJECT_FAILURE and not self.table["SYS_FAILURE_EN"]:
+            raise CommandDenied("failure injection disabled (SYS_FAILURE_EN = 0)")
+        if cmd.command in self._pending and self._pending[cmd.command].sender != cmd.sender:
+            raise CommandDenied("another fault command is in progress")
+        p = cmd.params
+        msg = aftc.MAVLink_command_long_message(self.cfg.sysid, hil.PLANT_COMPID, cmd.command, 0, *p)
+        self._pending[cmd.command] = _PendingPlantCommand(cmd.sender, msg, self._wall_last + PLANT_ACK_TIMEOUT_S, 1)
+        self._out.append((self.hil, self.hil.pack(msg), self.plant_addr))
+        return Outcome(aftc.MAV_RESULT_IN_PROGRESS)
+
+    def _on_plant_ack(self, msg) -> None:
+        pending = self._pending.pop(msg.command, None)
+        if pending is None or msg.result == aftc.MAV_RESULT_IN_PROGRESS:
+            return
+        self.commands.finish(pending.sender, msg.command,
+                             Outcome(msg.result, progress=msg.progress, result_param2=msg.result_param2),
+                             self._link_now)
+        self._flush()
+
+    def _plant_timeouts(self, wall: float) -> None:
+        for command, p in list(self._pending.items()):
+            if wall < p.deadline:
+                continue
+            if p.tries >= PLANT_ACK_RETRIES or self.plant_addr is None:
+                del self._pending[command]
+                self.commands.finish(p.sender, command,
+                                     Outcome(aftc.MAV_RESULT_FAILED, "plant did not answer"), self._link_now)
+                continue
+            p.tries += 1
+            p.deadline = wall + PLANT_ACK_TIMEOUT_S
+            p.msg.confirmation = p.tries - 1
+            self._out.append((self.hil, self.hil.pack(p.msg), self.plant_addr))
+
+    # ---- requests for messages ----------------------------------------------------------
+    def _reply(self, *msgs) -> int:
+        self._post_ack.extend(msgs)
+        return aftc.MAV_RESULT_ACCEPTED
+
+    def _request_message(self, cmd: Command) -> int:
+        msg_id = int(cmd.number(1, 0, 2 ** 24 - 1))
+        snap = self.vehicle.snapshot()
+        if msg_id == aftc.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._reply(telemetry.autopilot_version(self.cfg.sysid))
+        if msg_id == aftc.MAVLINK_MSG_ID_AVAILABLE_MODES:
+            index = cmd.params[1]
+            index = int(index) if math.isfinite(index) else 0
+            msgs = telemetry.available_modes() if index == 0 else telemetry.available_modes_one(index)
+            if not msgs:
+                raise CommandDenied(f"no mode {index}")
+            return self._reply(*msgs)
+        if msg_id == aftc.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return self._get_interval(Command(cmd.command, (cmd.params[1],) + cmd.params[1:], cmd.sender))
+        entry = aftc.mavlink_map.get(msg_id)
+        builder = telemetry.BUILDERS.get(entry.msgname) if entry else None
+        if builder is None:
+            raise CommandDenied(f"message {msg_id} not available")
+        msgs = builder(snap)
+        if not msgs:
+            raise CommandDenied(f"message {entry.msgname} not available yet")
+        return self._reply(*msgs)
+
+    def _set_interval(self, cmd: Command) -> int:
+        msg_id = cmd.number(1, 0, 2 ** 24 - 1)
+        return self.streams.set_interval(int(msg_id), cmd.params[1])
+
+    def _get_interval(self, cmd: Command) -> int:
+        msg_id = int(cmd.number(1, 0, 2 ** 24 - 1))
+        return self._reply(aftc.MAVLink_message_interval_message(msg_id, self.streams.interval_us(msg_id)))
+
+    # ---- periodic work --------------------------------------------------------------
+    def service(self, wall: float) -> None:
+        """Timers, telemetry and failsafes; called by the shell at least every SERVICE_PERIOD_S."""
+        self._advance(wall)
+        self._after_control(wall)
+
+    def _after_control(self, wall: float) -> None:
+        now = self._link_now
+        for proto in (self.params, self.mission):
+            timer = proto.get_timer()
+            if timer is not None and timer <= now:
+                proto.handle_timer(now)
+        self._drain_protocol_events()
+        self._plant_timeouts(wall)
+        self._failsafes(wall)
+        for kind, payload in self.vehicle.drain_events():
+            if kind == "text":
+                self._text(*payload)
+            elif kind == "reached":
+                self._broadcast(aftc.MAVLink_mission_item_reached_message(payload))
+        if self.mission.current != self.vehicle.mission_seq and not self.mission.busy:
+            if 0 <= self.vehicle.mission_seq < len(self.mission.items):
+                self.mission.set_current(self.vehicle.mission_seq)
+        due = self.streams.due(now)
+        if due:
+            snap = self.vehicle.snapshot()
+            for name in due:
+                for msg in telemetry.BUILDERS[name](snap):
+                    self._broadcast(msg)
+        self._flush()
+
+    def _failsafes(self, wall: float) -> None:
+        fs = self.vehicle.cfg.failsafe
+        if (self._last_state_wall is not None and self.vehicle.plant_ok
+                and wall - self._last_state_wall > fs.plant_timeout_s):
+            self.vehicle.plant_lost()
+        if (fs.gcs_timeout_s > 0 and self._gcs_seen is not None and self.vehicle.gcs_ok
+                and wall - self._gcs_seen > fs.gcs_timeout_s):
+            self.vehicle.gcs_lost()
+
+    def _drain_protocol_events(self) -> None:
+        while (ev := self.mission.next_event()) is not None:
+            if isinstance(ev, MissionUploaded):
+                reason = self.vehicle.set_mission(self.mission.items)
+                if reason:
+                    self._text(aftc.MAV_SEVERITY_WARNING, f"Mission not flyable: {reason}")
+                else:
+                    self._text(aftc.MAV_SEVERITY_INFO, f"Mission of {len(self.mission.items)} items accepted")
+            elif isinstance(ev, MissionCleared):
+                self.vehicle.set_mission(())
+            elif isinstance(ev, CurrentChanged):
+                self.vehicle.set_current(ev.seq)
+        changed = False
+        while (ev := self.params.next_event()) is not None:
+            changed |= isinstance(ev, ParamChanged)
+        if changed:
+            self.on_params_changed()
+            try:
+                self.vehicle.reconfigure(vehicle_config(self.table, self.cfg.airframe, self.cfg.home))
+            except ValueError as err:
+                self._text(aftc.MAV_SEVERITY_WARNING, f"Parameters not applied: {err}"[:50])
+
+    def on_params_changed(self) -> None:
+        """Overridden by the shell to persist the table."""
+
+    # ---- output -------------------------------------------------------------------------
+    def _text(self, severity: int, text: str) -> None:
+        log.info("%s", text)
+        self._broadcast(statustext(text, severity))
+
+    def _broadcast(self, msg) -> None:
+        for link in self.links:
+            frame = link.pack(msg)
+            for dest in link.destinations(self._wall_last):
+                self._out.append((link, frame, dest))
+
+    def _flush(self, reply_link: Link | None = None) -> None:
+        """Protocol output: to the link a request came from, else to every GCS link."""
+        msgs = []
+        for proto in (self.params, self.mission, self.commands):
+            msgs += proto.messages_to_send(self._link_now)
+        msgs += self._post_ack
+        self._post_ack = []
+        if not msgs:
+            return
+        links = [reply_link] if reply_link is not None else self.links
+        for link in links:
+            dests = link.destinations(self._wall_last)
+            for msg in msgs:
+                frame = link.pack(msg)
+                for dest in dests:
+                    self._out.append((link, frame, dest))
+
+    def datagrams_to_send(self) -> list[tuple[Link, bytes, Addr]]:
+        out, self._out = self._out, []
+        return out
+
+    def get_timer(self, wall: float) -> float:
+        """Next wall-clock deadline (link-clock timers are never later in wall time)."""
+        deadline = wall + SERVICE_PERIOD_S
+        for proto in (self.params, self.mission):
+            t = proto.get_timer()
+            if t is not None:
+                deadline = min(deadline, wall + max(0.0, t - self._link_now))
+        nxt = self.streams.next_deadline()
+        if nxt is not None:
+            deadline = min(deadline, wall + max(0.0, nxt - self._link_now))
+        return deadline

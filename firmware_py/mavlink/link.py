@@ -1,0 +1,153 @@
+"""One MAVLink endpoint of the autopilot (a GCS link or the HIL link), without I/O.
+
+A `Link` turns datagrams into messages and messages into datagrams for its peers:
+its own pymavlink codec (sequence numbers and signing are per link), the peers it
+sends to (the configured one plus whoever talked to it lately, as PX4 answers the
+address a GCS writes from), and counters of what it had to drop.
+
+Signing (MAVLink 2): with a key, outgoing frames are signed and incoming frames
+must carry a valid signature; unsigned and badly signed frames are dropped and
+counted (pymavlink does the checking). Frames relayed from another component
+(the plant) are re-signed with this link's key, since the GCS checks them too.
+"""
+from __future__ import annotations
+
+import hashlib
+import struct
+from dataclasses import dataclass, field
+
+from pymavlink.generator.mavcrc import x25crc
+
+from firmware_py.mavlink.dialect import aftc
+
+Addr = tuple[str, int]
+PEER_TTL_S = 30.0
+MAX_PEERS = 8
+SIGNING_EPOCH = 1420070400          # 2015-01-01 UTC, MAVLink signing's time origin
+IFLAG_SIGNED = aftc.MAVLINK_IFLAG_SIGNED
+
+
+def signing_key(text: str) -> bytes:
+    """A 32-byte key from 64 hex digits, or the SHA-256 of a passphrase (as MAVProxy does)."""
+    text = text.strip()
+    if not text:
+        raise ValueError("signing key is empty")
+    try:
+        raw = bytes.fromhex(text)
+        if len(raw) == 32:
+            return raw
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """MAVLink signing timestamp: 10 us units since 2015-01-01."""
+    return max(0, int((unix_s - SIGNING_EPOCH) * 100_000))
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    sent: int = 0
+    bad_frames: int = 0           # CRC, truncation, garbage
+    bad_signature: int = 0        # unsigned or wrongly signed while signing is on
+    unknown_ids: int = 0
+    not_for_us: int = 0
+    send_errors: int = 0
+    reasons: dict = field(default_factory=dict)
+
+
+class Link:
+    def __init__(self, name: str, sysid: int, compid: int, link_id: int, default_peer: Addr | None):
+        self.name = name
+        self.link_id = link_id
+        self.default_peer = default_peer
+        self.mav = aftc.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.peers: dict[Addr, float] = {}
+        self.stats = LinkStats()
+
+    # ---- signing -------------------------------------------------------------
+    @property
+    def signing(self) -> bool:
+        return self.mav.signing.secret_key is not None
+
+    def set_key(self, key: bytes | None, timestamp: int) -> None:
+        s = self.mav.signing
+        if key is None or not any(key):
+            s.secret_key, s.sign_outgoing = None, False
+            return
+        s.secret_key, s.sign_outgoing, s.link_id = bytes(key), True, self.link_id
+        s.timestamp = max(s.timestamp, timestamp)
+        s.allow_unsigned_callback = None
+
+    # ---- in ------------------------------------------------------------------
+    def receive(self, data: bytes, addr: Addr, now: float) -> list:
+        """Decoded messages of one datagram (bad frames counted, never raised)."""
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as err:                    # pymavlink raises on some garbage
+            self._bad(f"parser: {type(err).__name__}")
+            self.mav.buf, self.mav.buf_index = bytearray(), 0
+            return []
+        good = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                reason = getattr(m, "reason", "")
+                if "signature" in reason:
+                    self.stats.bad_signature += 1
+                else:
+                    self._bad(reason.split(" in msgID")[0][:40])
+            elif kind == "UNKNOWN" or kind.startswith("UNKNOWN_"):
+                self.stats.unknown_ids += 1
+            else:
+                good.append(m)
+        if good:
+            self.stats.received += len(good)
+            self._learn(addr, now)
+        return good
+
+    def _bad(self, reason: str) -> None:
+        self.stats.bad_frames += 1
+        self.stats.reasons[reason] = self.stats.reasons.get(reason, 0) + 1
+
+    def _learn(self, addr: Addr, now: float) -> None:
+        if addr == self.default_peer:
+            return
+        self.peers[addr] = now
+        if len(self.peers) > MAX_PEERS:
+            del self.peers[min(self.peers, key=self.peers.get)]
+
+    def destinations(self, now: float) -> list[Addr]:
+        for a in [a for a, seen in self.peers.items() if now - seen > PEER_TTL_S]:
+            del self.peers[a]
+        out = list(self.peers)
+        if self.default_peer is not None:
+            out.append(self.default_peer)
+        return out
+
+    # ---- out -----------------------------------------------------------------
+    def pack(self, msg) -> bytes:
+        return msg.pack(self.mav)
+
+    def relay(self, frame: bytes) -> bytes:
+        """A MAVLink 2 frame from another component, re-signed if this link signs."""
+        if not self.signing or len(frame) < 12 or frame[0] != 0xFD:
+            return frame
+        if frame[2] & IFLAG_SIGNED:                  # strip a foreign signature
+            frame = frame[:-13]
+        entry = aftc.mavlink_map.get(frame[7] | frame[8] << 8 | frame[9] << 16)
+        if entry is None:
+            return frame
+        buf = bytearray(frame[:-2])
+        buf[2] |= IFLAG_SIGNED
+        crc = x25crc(buf[1:])
+        crc.accumulate(struct.pack("B", entry.crc_extra))
+        buf += struct.pack("<H", crc.crc)
+        s = self.mav.signing
+        buf += struct.pack("<BQ", s.link_id, s.timestamp)[:7]
+        buf += hashlib.sha256(s.secret_key + bytes(buf)).digest()[:6]
+        s.timestamp += 1
+        return bytes(buf)

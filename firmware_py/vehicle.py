@@ -1,0 +1,407 @@
+"""The autopilot's logic without I/O: commander, navigator host and the AFTC core.
+
+`Vehicle.control(t, x)` runs one control period: the measured state in, rotor
+commands out. Commands from a ground station (arm, modes, takeoff, land, return,
+mission start, reposition, speed) change the mode and the reference path; they
+answer None when done or a reason string when refused. Nothing here reads a
+clock or a socket: the shell (`firmware_py/autopilot.py`) passes time in, and the
+offline runner can fly the very same object.
+
+Choices:
+- The core is started afresh at each arming (observer, integrals, FDI), so a
+  flight does not depend on what happened on the ground before it.
+- Disarmed, the rotors are commanded 0 and the core is not stepped.
+- Reference paths are built from the current reference row, so a mode change in
+  flight continues the position and velocity of the reference it replaces.
+- After takeoff and at the end of a mission that does not land, the vehicle holds
+  (PX4's behaviour). A landing ends with touchdown detection and auto-disarm.
+- A fault detected by the observer raises a STATUSTEXT, sets the system status
+  CRITICAL and, per FS_FAULT_ACTION, may change mode; the reconfiguration itself
+  is the core's job.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.airframe import Airframe
+from firmware_py.core.config import CoreConfig, RECONFIG_MODES
+from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
+from firmware_py.frames import Home
+from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.mission import MissionItem
+from firmware_py.mavlink.telemetry import VehicleSnapshot, fault_text
+from firmware_py.nav.path import (Path, goto_path, hold_path, land_path, mission_path, rtl_path,
+                                  takeoff_path)
+from firmware_py.nav.plan import NavItem, PlanError, plan_from_items
+from firmware_py.parameters import FailsafeSettings, NavSettings, PlantAction
+
+MAX_TILT_TO_ARM = 0.35           # rad: refuse to arm a vehicle lying on its side
+MAX_ALT_TO_ARM = 0.5             # m above home: arm on the ground only
+TOUCHDOWN_ALT = 0.08             # m: below this, slow and pressing down = landed
+TOUCHDOWN_SPEED = 0.15           # m/s
+TOUCHDOWN_HOLD_S = 0.5
+AIRBORNE_ALT = 0.3               # m: landed state "in air" above this
+FAULT_ACTIONS = ("continue", "hold", "land", "rtl")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    core: CoreConfig
+    airframe: Airframe
+    nav: NavSettings
+    failsafe: FailsafeSettings
+    home: Home = field(default_factory=Home)
+    control_hz: float = 500.0
+    arm_checks: bool = True
+
+
+class Vehicle:
+    def __init__(self, cfg: VehicleConfig):
+        self.cfg = cfg
+        self.dt = 1.0 / cfg.control_hz
+        self.core = FlightCore(cfg.core, cfg.airframe, self.dt)
+        self.cstate = CoreState.new(1)
+        self.armed = False
+        self.mode = "hold"
+        self.t = 0.0
+        self.x: np.ndarray | None = None
+        self.plant_ok = False
+        self.gcs_ok = False
+        self.emergency = ""
+        self.items: tuple[MissionItem, ...] = ()
+        self.plan: tuple[NavItem, ...] = ()
+        self.plan_error: str | None = None
+        self.mission_seq = 0
+        self.speed = cfg.nav.speed_m_s
+        self._path: Path | None = None
+        self._path_t0 = 0.0
+        self._path_kind = ""
+        self._path_first = 0
+        self._reached_sent = -1
+        self._airborne = False
+        self._touchdown_s = 0.0
+        self._fault_reported = False
+        self._isolated_reported = np.zeros(4, dtype=bool)
+        self._takeoff_alt = cfg.nav.takeoff_alt_m
+        self._ref = np.zeros(11)
+        self._w = np.zeros(4)
+        self._diag = np.zeros((1, ND))
+        self._X = np.zeros((1, 12))
+        self._REF = np.zeros((1, 11))
+        self._W = np.zeros((1, 4))
+        self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
+
+    # ---- the control period -------------------------------------------------
+    def control(self, t: float, x: np.ndarray) -> np.ndarray:
+        """One control period at time t on measured state x (12): rotor commands (4, rad/s)."""
+        self.t, self.x = float(t), x
+        self.plant_ok = True
+        if not self.armed:
+            self._w[:] = 0.0
+            self._ref = self._rest_row(x)
+            return self._w
+        if self._path is None:
+            self._set_path("hold", hold_path(self._ref, self.cfg.nav.accel_m_s2), 0)
+        tau = self.t - self._path_t0
+        self._ref = self._path.ref(tau)
+        self._X[0] = x
+        self._REF[0] = self._ref
+        self.core.step(self.cstate, self._X, self._REF, self.t, self._W, self._diag)
+        self._w[:] = self._W[0]
+        self._progress(tau)
+        self._landing_check(x)
+        self._fault_check()
+        return self._w
+
+    def _progress(self, tau: float) -> None:
+        if self._path_kind == "mission":
+            for seq, t_reach in self._path.reached:
+                if seq > self._reached_sent and tau >= t_reach:
+                    self._reached_sent = seq
+                    self.events.append(("reached", seq))
+            self.mission_seq = max(self.mission_seq, self._path.item_at(tau))
+            if tau > self._path.duration and not self._lands(self._path_kind):
+                self._text(aftc.MAV_SEVERITY_INFO, "Mission finished, holding")
+                self._switch("hold")
+        elif self._path_kind == "takeoff" and tau > self._path.duration:
+            self._switch("hold")
+
+    def _lands(self, kind: str) -> bool:
+        if kind in ("land", "rtl"):
+            return True
+        return kind == "mission" and bool(self.plan) and self.plan[-1].kind in ("land", "rtl")
+
+    def _landing_check(self, x: np.ndarray) -> None:
+        if x[4] > AIRBORNE_ALT:
+            self._airborne = True
+        pressing_down = self._ref[2] < x[4] + 0.01 and self._lands(self._path_kind)
+        if self._airborne and pressing_down and x[4] < TOUCHDOWN_ALT and abs(x[5]) < TOUCHDOWN_SPEED:
+            self._touchdown_s += self.dt
+            if self._touchdown_s >= TOUCHDOWN_HOLD_S:
+                self._text(aftc.MAV_SEVERITY_INFO, "Landing detected, disarmed")
+                if self._path_kind == "mission":
+                    self.mission_seq = len(self.items) - 1 if self.items else 0
+                self._disarm()
+        else:
+            self._touchdown_s = 0.0
+
+    def _fault_check(self) -> None:
+        fdi = self.cstate.fdi[0]
+        iso = self.cstate.isolated[0]
+        if fdi[0] > 0.5 and not self._fault_reported:
+            self._fault_reported = True
+            motors = np.flatnonzero(iso)
+            est = self.cstate.f_filt[0]
+            motor = int(motors[0]) + 1 if motors.size else int(np.argmax(est)) + 1
+            self._text(aftc.MAV_SEVERITY_CRITICAL,
+                       fault_text(motor, float(est[motor - 1]), self.cfg.core.reconfig))
+            action = FAULT_ACTIONS[self.cfg.failsafe.fault_action]
+            if action != "continue":
+                self._text(aftc.MAV_SEVERITY_WARNING, f"Fault failsafe: {action}")
+                self._switch(action)
+        for j in np.flatnonzero(iso & ~self._isolated_reported):
+            self._isolated_reported[j] = True
+            if self._fault_reported and j != int(np.flatnonzero(iso)[0]):
+                self._text(aftc.MAV_SEVERITY_CRITICAL,
+                           f"Motor {j + 1} also isolated, loss {100 * self.cstate.f_filt[0, j]:.0f}%")
+
+    # ---- commands ------------------------------------------------------------
+    def arm(self, force: bool = False) -> str | None:
+        if self.armed:
+            return None
+        if not force and self.cfg.arm_checks:
+            why = self.prearm_failure()
+            if why:
+                return why
+        if self.x is None:
+            return "no vehicle state yet"
+        self.cstate = CoreState.new(1)
+        self.armed, self._airborne, self._touchdown_s = True, False, 0.0
+        self._fault_reported = False
+        self._isolated_reported[:] = False
+        self.emergency = ""
+        self._ref = self._rest_row(self.x)
+        self._text(aftc.MAV_SEVERITY_INFO, "Armed")
+        self._switch(self.mode)          # (re)build the path of the current mode from rest
+        return None
+
+    def prearm_failure(self) -> str | None:
+        x = self.x
+        if x is None or not self.plant_ok:
+            return "no vehicle state (plant not running?)"
+        if abs(x[6]) > MAX_TILT_TO_ARM or abs(x[8]) > MAX_TILT_TO_ARM:
+            return "vehicle not level"
+        if x[4] > MAX_ALT_TO_ARM:
+            return "not on the ground"
+        if self.emergency:
+            return self.emergency
+        if self.mode == "mission":
+            if not self.plan:
+                return self.plan_error or "no mission"
+        return None
+
+    def disarm(self, force: bool = False) -> str | None:
+        if not self.armed:
+            return None
+        if not force and self.x is not None and self.x[4] > AIRBORNE_ALT:
+            return "in the air (force to disarm)"
+        self._disarm()
+        return None
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self._path = None
+        self._path_kind = ""
+        self._text(aftc.MAV_SEVERITY_INFO, "Disarmed")
+
+    def set_mode(self, mode: str) -> str | None:
+        if mode == "mission" and not self.plan:
+            return self.plan_error or "no mission"
+        if mode == "takeoff" and self.armed and self._airborne:
+            return "already flying"
+        self._switch(mode)
+        return None
+
+    def takeoff(self, altitude: float | None = None) -> str | None:
+        if altitude is not None and not (math.isfinite(altitude) and 0.5 <= altitude <= 100.0):
+            return "takeoff altitude must be within [0.5, 100] m"
+        if self.armed and self._airborne:
+            return "already flying"
+        self._takeoff_alt = altitude if altitude is not None else self.cfg.nav.takeoff_alt_m
+        self._switch("takeoff")
+        return None
+
+    def start_mission(self, first: int = 0) -> str | None:
+        if not self.plan:
+            return self.plan_error or "no mission"
+        if not 0 <= first < len(self.items):
+            return f"mission item {first} out of range"
+        self.mission_seq = first
+        self._switch("mission")
+        return None
+
+    def set_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT (already validated by the mission protocol)."""
+        self.mission_seq = seq
+        if self.mode == "mission":
+            self._switch("mission")
+
+    def reposition(self, target: np.ndarray, speed: float | None = None) -> str | None:
+        if not self.armed or not self._airborne:
+            return "not flying"
+        if not np.all(np.isfinite(target)) or target[2] < 0.5:
+            return "target must be finite and at least 0.5 m above home"
+        v = speed if speed and speed > 0 else self.speed
+        self.mode = "hold"
+        self._set_path("goto", goto_path(self._ref, target, v, self.cfg.nav.accel_m_s2), 0)
+        return None
+
+    def change_speed(self, speed: float) -> str | None:
+        if not (math.isfinite(speed) and 0.1 <= speed <= 20.0):
+            return "speed must be within [0.1, 20] m/s"
+        self.speed = speed
+        if self.mode == "mission" and self.armed:
+            self._switch("mission", from_seq=self._path.item_at(self.t - self._path_t0))
+        return None
+
+    def set_mission(self, items: tuple[MissionItem, ...]) -> str | None:
+        """A newly uploaded mission; a reason if it cannot be flown (it stays stored)."""
+        self.items = tuple(items)
+        self.mission_seq = 0
+        try:
+            self.plan = plan_from_items(self.items, self.cfg.home) if self.items else ()
+            self.plan_error = None if self.items else "no mission"
+        except PlanError as err:
+            self.plan, self.plan_error = (), f"mission item {err.seq}: {err.reason}"
+        if self.mode == "mission" and self.armed:
+            self._switch("hold")
+        return self.plan_error if self.items else None
+
+    def reconfigure(self, cfg: VehicleConfig) -> None:
+        """New parameters: gains apply from the next period, navigation from the next path."""
+        self.cfg = cfg
+        self.core = FlightCore(cfg.core, cfg.airframe, self.dt)
+
+    def reference_position(self) -> np.ndarray:
+        """Where the reference is now (the vehicle's position when disarmed)."""
+        return self._ref[:3].copy()
+
+    def plant_lost(self) -> None:
+        """The plant's state stopped arriving (shell's failsafe timer)."""
+        if self.plant_ok:
+            self.plant_ok = False
+            self._text(aftc.MAV_SEVERITY_EMERGENCY, "Plant state lost")
+        if self.armed and self.cfg.failsafe.plant_action == PlantAction.MOTORS_OFF:
+            self.emergency = "plant state lost"
+            self._disarm()
+
+    def gcs_lost(self) -> None:
+        if not self.gcs_ok:
+            return
+        self.gcs_ok = False
+        action = FAULT_ACTIONS[self.cfg.failsafe.gcs_action]
+        self._text(aftc.MAV_SEVERITY_WARNING, f"GCS link lost" + (f": {action}" if action != "continue" else ""))
+        if self.armed and self._airborne and action != "continue":
+            self._switch(action)
+
+    # ---- mode and path switching ---------------------------------------------
+    def _switch(self, mode: str, from_seq: int | None = None) -> None:
+        self.mode = mode
+        if not self.armed:
+            self._path = None
+            return
+        nav = self.cfg.nav
+        start = self._ref
+        if mode == "hold":
+            self._set_path("hold", hold_path(start, nav.accel_m_s2), 0)
+        elif mode == "takeoff":
+            alt = self._takeoff_alt
+            self._set_path("takeoff", takeoff_path(start, alt, nav.climb_speed_m_s, nav.accel_m_s2), 0)
+        elif mode == "land":
+            self._set_path("land", land_path(start, nav.land_speed_m_s, nav.accel_m_s2), 0)
+        elif mode == "rtl":
+            self._set_path("rtl", rtl_path(start, np.zeros(3), nav.rtl_alt_m, self.speed,
+                                           nav.climb_speed_m_s, nav.land_speed_m_s, nav.accel_m_s2), 0)
+        elif mode == "mission":
+            first = self.mission_seq if from_seq is None else from_seq
+            path = mission_path(start, self.plan, first, self.speed, nav.accel_m_s2,
+                                "steps" if nav.steps else "smooth")
+            self._set_path("mission", path, first)
+            self._reached_sent = first - 1
+        else:
+            raise ValueError(f"unknown mode {mode!r}")
+
+    def _set_path(self, kind: str, path: Path, first: int) -> None:
+        self._path, self._path_kind, self._path_t0, self._path_first = path, kind, self.t, first
+
+    def _rest_row(self, x: np.ndarray) -> np.ndarray:
+        row = np.zeros(11)
+        row[0], row[1], row[2] = x[0], x[2], max(0.0, x[4])
+        row[9] = x[10]
+        return row
+
+    def _text(self, severity: int, text: str) -> None:
+        self.events.append(("text", (severity, text)))
+
+    def drain_events(self) -> list[tuple[str, object]]:
+        out, self.events = self.events, []
+        return out
+
+    # ---- status ----------------------------------------------------------------
+    @property
+    def landed_state(self) -> str:
+        if not self.armed:
+            return "on_ground"
+        if self._path_kind == "land" or (self._lands(self._path_kind) and self._ref[5] < -1e-3
+                                         and self._ref[2] < 0.2 + (self.x[4] if self.x is not None else 0)):
+            return "landing"
+        if not self._airborne:
+            return "takeoff"
+        return "in_air"
+
+    @property
+    def system_status(self) -> str:
+        if self.emergency:
+            return "emergency"
+        if self.armed and self.cstate.fdi[0, 0] > 0.5:
+            return "critical"
+        if self.x is None:
+            return "boot"
+        return "active" if self.armed else "standby"
+
+    def snapshot(self) -> VehicleSnapshot:
+        d = self._diag[0]
+        iso = self.cstate.isolated[0]
+        af = self.cfg.airframe
+        n_items = len(self.items)
+        if not n_items:
+            mstate = aftc.MISSION_STATE_NO_MISSION
+        elif self.mode == "mission" and self.armed:
+            mstate = aftc.MISSION_STATE_ACTIVE
+        elif self.mission_seq >= n_items - 1 and self._reached_sent >= n_items - 1:
+            mstate = aftc.MISSION_STATE_COMPLETE
+        elif self.mission_seq > 0:
+            mstate = aftc.MISSION_STATE_PAUSED
+        else:
+            mstate = aftc.MISSION_STATE_NOT_STARTED
+        detected = bool(self.cstate.fdi[0, 0] > 0.5)
+        return VehicleSnapshot(
+            time_s=self.t, x=None if self.x is None else self.x.copy(), ref=self._ref.copy(),
+            att_desired=d[D_ATT:D_ATT + 3].copy(), u=d[D_U:D_U + 4].copy(), sliding=d[D_S:D_S + 4].copy(),
+            w_cmd=self._w.copy(), w_max=af.omega_max_rad_s,
+            thrust_max=4.0 * af.thrust_coeff_b * af.omega_max_rad_s ** 2,
+            armed=self.armed, mode=self.mode, landed=self.landed_state, status=self.system_status,
+            loss_estimate=d[D_FFILT:D_FFILT + 4].copy(), loss_applied=d[D_FAPP:D_FAPP + 4].copy(),
+            residual=d[D_INJ:D_INJ + 6].copy(), detected=detected,
+            isolated_mask=int(sum(1 << j for j in range(4) if iso[j])),
+            detection_time_s=float(self.cstate.fdi[0, 1]) if detected else math.nan,
+            reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,
+            mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
+            speed_mps=self.speed, load=0.0)
+
+    @property
+    def reconfig_index(self) -> int:
+        return RECONFIG_MODES.index(self.cfg.core.reconfig)

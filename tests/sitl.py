@@ -1,0 +1,195 @@
+"""Start the real processes (aftc-sim, aftc-autopilot) on loopback and talk to them.
+
+Every wait is bounded. Ports are picked free per test, so tests never depend on
+14550 being available on a shared machine; sysids come from --instance.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.hil import PLANT_COMPID
+from gcs_scripts.connection import connect
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_ports(n: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+@dataclass
+class Sitl:
+    autopilot: subprocess.Popen
+    sim: subprocess.Popen | None
+    conn: object
+    sysid: int
+    ports: dict
+    data_dir: Path
+    logs: dict = field(default_factory=dict)
+
+    # ---- helpers for tests ---------------------------------------------------------
+    def recv(self, kind: str | list[str], timeout: float = 5.0, cond=None):
+        """Next message of `kind` from our vehicle satisfying cond, or None after timeout."""
+        kinds = [kind] if isinstance(kind, str) else kind
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            m = self.conn.recv_match(type=kinds, blocking=True, timeout=min(left, 0.5))
+            if m is None or m.get_srcSystem() != self.sysid:
+                continue
+            if cond is None or cond(m):
+                return m
+        return None
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(aftc.MAV_TYPE_GCS, aftc.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def command(self, command: int, *params: float, component: int = 1, timeout: float = 5.0,
+                final: bool = True) -> int | None:
+        """COMMAND_LONG, resent like a GCS does; the first non-IN_PROGRESS ack's result."""
+        p = list(params) + [0.0] * (7 - len(params))
+        deadline = time.monotonic() + timeout
+        confirmation = 0
+        while time.monotonic() < deadline:
+            self.conn.mav.command_long_send(self.sysid, component, command, confirmation, *p)
+            ack = self.recv("COMMAND_ACK", timeout=min(1.0, deadline - time.monotonic()),
+                            cond=lambda m: m.command == command)
+            while ack is not None and final and ack.result == aftc.MAV_RESULT_IN_PROGRESS:
+                ack = self.recv("COMMAND_ACK", timeout=max(0.1, deadline - time.monotonic()),
+                                cond=lambda m: m.command == command)
+            if ack is not None:
+                return ack.result
+            confirmation += 1
+        return None
+
+    def upload(self, items, timeout: float = 10.0) -> int | None:
+        """Mission upload as a GCS: MISSION_COUNT, answer requests, return the ACK type."""
+        c = self.conn
+        deadline = time.monotonic() + timeout
+        c.mav.mission_count_send(self.sysid, 1, len(items), aftc.MAV_MISSION_TYPE_MISSION)
+        while time.monotonic() < deadline:
+            m = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                          timeout=min(1.0, deadline - time.monotonic()))
+            if m is None:
+                c.mav.mission_count_send(self.sysid, 1, len(items), aftc.MAV_MISSION_TYPE_MISSION)
+                continue
+            if m.get_type() == "MISSION_ACK":
+                return m.type
+            c.mav.send(items[m.seq].to_message((self.sysid, 1)))
+        return None
+
+    def download(self, timeout: float = 10.0):
+        c = self.conn
+        deadline = time.monotonic() + timeout
+        c.mav.mission_request_list_send(self.sysid, 1, aftc.MAV_MISSION_TYPE_MISSION)
+        count = self.recv("MISSION_COUNT", timeout=timeout)
+        if count is None:
+            return None
+        items = []
+        while len(items) < count.count and time.monotonic() < deadline:
+            c.mav.mission_request_int_send(self.sysid, 1, len(items), aftc.MAV_MISSION_TYPE_MISSION)
+            m = self.recv("MISSION_ITEM_INT", timeout=1.0, cond=lambda m: m.seq == len(items))
+            if m is not None:
+                items.append(m)
+        c.mav.mission_ack_send(self.sysid, 1, aftc.MAV_MISSION_ACCEPTED, aftc.MAV_MISSION_TYPE_MISSION)
+        return items
+
+    def set_param(self, name: str, value: float, timeout: float = 5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.conn.mav.param_set_send(self.sysid, 1, name.encode(), value, aftc.MAV_PARAM_TYPE_REAL32)
+            m = self.recv("PARAM_VALUE", timeout=1.0, cond=lambda m: m.param_id == name)
+            if m is not None:
+                return m.param_value
+        return None
+
+    def sim_time(self, timeout: float = 5.0) -> float | None:
+        m = self.recv("AFTC_FAULT_STATUS", timeout=timeout)
+        return None if m is None else m.time_usec * 1e-6
+
+    def wait_sim_time(self, t: float, timeout: float) -> float | None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            now = self.sim_time(timeout=min(2.0, deadline - time.monotonic()))
+            if now is not None and now >= t:
+                return now
+        return None
+
+
+def _py(module: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", module, *args]
+
+
+def start_autopilot(data_dir: Path, ports: dict, instance: int, lockstep: bool, speedup: float,
+                    extra: tuple[str, ...] = ()) -> subprocess.Popen:
+    clock = ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
+    cmd = _py("firmware_py.autopilot", "--instance", str(instance), *clock,
+              "--gcs", f"127.0.0.1:{ports['gcs']}", "--gcs-bind", f"127.0.0.1:{ports['gcs_bind']}",
+              "--api", f"127.0.0.1:{ports['api']}", "--api-bind", f"127.0.0.1:{ports['api_bind']}",
+              "--hil-bind", f"127.0.0.1:{ports['hil']}", "--data-dir", str(data_dir), *extra)
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def start_sim(ports: dict, instance: int, lockstep: bool, speedup: float,
+              extra: tuple[str, ...] = ()) -> subprocess.Popen:
+    clock = ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
+    cmd = _py("sim_bridge.sim_process", "--instance", str(instance), *clock,
+              "--autopilot", f"127.0.0.1:{ports['hil']}", *extra)
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 5.0) -> tuple[int, str]:
+    """SIGTERM, wait; kill if it does not end. Returns (exit code, stderr)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate(timeout=5)
+        return -9, err
+    return proc.returncode, err
+
+
+@contextlib.contextmanager
+def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: float = 1.0,
+         sim_args: tuple[str, ...] = (), ap_args: tuple[str, ...] = (), key: str | None = None,
+         with_sim: bool = True):
+    p = dict(zip(("gcs", "gcs_bind", "api", "api_bind", "hil"), free_ports(5)))
+    data_dir = tmp_path / f"ap{instance}"
+    conn = connect(f"udpin:127.0.0.1:{p['gcs']}", key=key)
+    ap = start_autopilot(data_dir, p, instance, lockstep, speedup, ap_args)
+    sim = start_sim(p, instance, lockstep, speedup, sim_args) if with_sim else None
+    s = Sitl(ap, sim, conn, 1 + instance, p, data_dir)
+    try:
+        if s.recv("HEARTBEAT", timeout=20.0) is None:
+            raise RuntimeError("no heartbeat from the autopilot: "
+                               + (ap.stderr.read() if ap.poll() is not None else "still running"))
+        yield s
+    finally:
+        for name, proc in (("sim", sim), ("autopilot", ap)):
+            if proc is not None:
+                s.logs[name] = stop(proc)
+        conn.close()
+
+
+PLANT = PLANT_COMPID
+NAN = math.nan
