@@ -26,6 +26,7 @@ from firmware_py.frames import Home
 from firmware_py.mavlink import ports
 from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
 from firmware_py.mavlink.params import ParamTable
+from firmware_py.mavlink.udp import bound_socket, spin_receive
 from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
 from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
 
@@ -202,9 +203,14 @@ class Shell:
                 flush()
             return handler
 
-        def on_hil(data, addr):
+        def handle_hil(data, addr):
             node.receive_hil(data, addr, loop.time())
             flush()
+
+        def on_hil(data, addr):
+            handle_hil(data, addr)
+            if self.lockstep:
+                spin_receive(hil_sock, handle_hil)
 
         try:
             binds = [(gcs, self.gcs_bind, on_gcs(gcs))]
@@ -212,7 +218,10 @@ class Shell:
                 binds.append((links[1], self.api_bind, on_gcs(links[1])))
             binds.append((hil, self.hil_bind, on_hil))
             for link, bind, handler in binds:
-                tr, _ = await loop.create_datagram_endpoint(lambda h=handler: _Datagrams(h), local_addr=bind)
+                sock = bound_socket(bind)
+                if link is hil:
+                    hil_sock = sock
+                tr, _ = await loop.create_datagram_endpoint(lambda h=handler: _Datagrams(h), sock=sock)
                 transports[link.name] = tr
         except OSError as err:
             for tr in transports.values():

@@ -31,6 +31,7 @@ import numpy as np
 
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
+from firmware_py.mavlink.udp import bound_socket, spin_receive
 from sim_bridge.faults import MotorFault
 from sim_bridge.hil_server import HilServer
 from sim_bridge.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -158,11 +159,17 @@ class _Link(asyncio.DatagramProtocol):
         self.transport: asyncio.DatagramTransport | None = None
         self.wake = asyncio.Event()
         self.sleeping_until: float | None = None     # the timer task's deadline
+        self.sock = None                              # raw socket for the lockstep fast path
 
     def connection_made(self, transport) -> None:
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr) -> None:
+        self._handle(data, addr)
+        if self.server.lockstep and self.sock is not None:
+            spin_receive(self.sock, self._handle)
+
+    def _handle(self, data: bytes, addr) -> None:
         now = self.loop.time()
         self.server.receive_datagram(data, now)
         self.flush(now)
@@ -203,8 +210,10 @@ async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str,
     why = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, lambda name=sig.name: (why.append(name), stop.set()))
+    sock = bound_socket(bind)
     transport, link = await loop.create_datagram_endpoint(
-        lambda: _Link(server, autopilot, stop), local_addr=bind)
+        lambda: _Link(server, autopilot, stop), sock=sock)
+    link.sock = sock
     try:
         host, port = transport.get_extra_info("sockname")[:2]
         log.info("sysid %d, %s, %s:%d -> %s:%d", server.sysid,

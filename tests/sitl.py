@@ -183,6 +183,8 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
         if s.recv("HEARTBEAT", timeout=20.0) is None:
             raise RuntimeError("no heartbeat from the autopilot: "
                                + (ap.stderr.read() if ap.poll() is not None else "still running"))
+        if with_sim and s.recv("LOCAL_POSITION_NED", timeout=20.0) is None:
+            raise RuntimeError("the autopilot reports no state from the plant")
         yield s
     finally:
         for name, proc in (("sim", sim), ("autopilot", ap)):
