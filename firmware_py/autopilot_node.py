@@ -53,6 +53,7 @@ PLANT_COMMANDS = (aftc.MAV_CMD_AFTC_INJECT_MOTOR_FAULT, aftc.MAV_CMD_AFTC_CLEAR_
 PLANT_ACK_TIMEOUT_S = 0.5
 PLANT_ACK_RETRIES = 3
 SERVICE_PERIOD_S = 0.01          # wall: how often the shell should call service() at least
+HOUSEKEEPING_S = 0.002           # wall: protocol timers, failsafes, events at most this often
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,7 @@ class AutopilotNode:
         self._gcs_seen: float | None = None
         self._pending: dict[int, _PendingPlantCommand] = {}
         self.ticks = 0
+        self._housekept = -math.inf
         self.stats = {"states": 0, "stale_states": 0, "bad_states": 0, "foreign": 0,
                       "relayed": 0, "routed_to_plant": 0}
         commander.register(self)
@@ -198,6 +200,21 @@ class AutopilotNode:
 
     # ---- input: the plant ----------------------------------------------------------
     def receive_hil(self, data: bytes, addr: Addr, wall: float) -> None:
+        v = self.vehicle
+        try:
+            fast = hil.decode_odometry(data, None if v.x is None else float(v.x[10]))
+        except ValueError:
+            self.stats["bad_states"] += 1
+            return
+        if fast is not None:                        # the lockstep hot path: one ODOMETRY frame
+            sysid, compid, t_usec, x = fast
+            if (sysid, compid) != (self.cfg.sysid, hil.PLANT_COMPID):
+                self.stats["foreign"] += 1
+                return
+            self.plant_addr = addr
+            self.hil.stats.received += 1
+            self._on_state(t_usec, x, wall)
+            return
         for msg in self.hil.receive(data, addr, wall):
             if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.cfg.sysid, hil.PLANT_COMPID):
                 self.stats["foreign"] += 1
@@ -205,7 +222,12 @@ class AutopilotNode:
             self.plant_addr = addr
             kind = msg.get_type()
             if kind == "ODOMETRY":
-                self._on_state(msg, wall)
+                try:
+                    x = hil.state_from_odometry(msg, None if v.x is None else float(v.x[10]))
+                except ValueError:
+                    self.stats["bad_states"] += 1
+                    continue
+                self._on_state(int(msg.time_usec), x, wall)
             elif (kind == "COMMAND_ACK" and msg.target_system == self.cfg.sysid
                   and msg.target_component == COMPID):
                 self._on_plant_ack(msg)
@@ -216,18 +238,12 @@ class AutopilotNode:
                     for dest in link.destinations(wall):
                         self._out.append((link, link.relay(frame), dest))
 
-    def _on_state(self, msg, wall: float) -> None:
+    def _on_state(self, t_usec: int, x: np.ndarray, wall: float) -> None:
         v = self.vehicle
-        try:
-            x = hil.state_from_odometry(msg, None if v.x is None else float(v.x[10]))
-        except ValueError:
-            self.stats["bad_states"] += 1
-            return
         self.stats["states"] += 1
         self._last_state_wall = wall
         if not v.plant_ok and v.x is not None:
             self._text(aftc.MAV_SEVERITY_INFO, "Plant state regained")
-        t_usec = int(msg.time_usec)
         if not self.cfg.lockstep:
             self._newest = (t_usec, x)
             v.plant_ok = True
@@ -238,11 +254,11 @@ class AutopilotNode:
             self.stats["stale_states"] += 1
             return
         else:
-            self._w = v.control(t_usec * 1e-6, x).copy()
+            self._w = v.control(t_usec / 1e6, x).copy()
             self._last_t_usec, self._last_armed = t_usec, v.armed
             self.ticks += 1
         self._send_actuators(t_usec)
-        self._advance(wall, t_usec * 1e-6)
+        self._advance(wall, t_usec / 1e6)
         self._after_control(wall)
 
     def tick(self, wall: float) -> None:
@@ -261,9 +277,9 @@ class AutopilotNode:
     def _send_actuators(self, t_usec: int) -> None:
         if self.plant_addr is None:
             return
-        msg = hil.actuator_message(t_usec, self._w, self.cfg.airframe.omega_max_rad_s,
-                                   self.vehicle.armed, self.cfg.lockstep)
-        self._out.append((self.hil, self.hil.pack(msg), self.plant_addr))
+        frame = hil.encode_actuators(self.hil.mav, t_usec, self._w, self.cfg.airframe.omega_max_rad_s,
+                                     self.vehicle.armed, self.cfg.lockstep)
+        self._out.append((self.hil, frame, self.plant_addr))
 
     def _to_plant(self, frame: bytes) -> None:
         if self.plant_addr is None:
@@ -348,9 +364,24 @@ class AutopilotNode:
     def service(self, wall: float) -> None:
         """Timers, telemetry and failsafes; called by the shell at least every SERVICE_PERIOD_S."""
         self._advance(wall)
+        self._housekept = wall
+        self._housekeeping(wall)
         self._after_control(wall)
 
     def _after_control(self, wall: float) -> None:
+        # Housekeeping at most every HOUSEKEEPING_S of wall time (a lockstep flight calls
+        # this thousands of times a second); vehicle events and telemetry every period.
+        if wall - self._housekept >= HOUSEKEEPING_S or self.vehicle.events:
+            self._housekept = wall
+            self._housekeeping(wall)
+        due = self.streams.due(self._link_now)
+        if due:
+            snap = self.vehicle.snapshot()
+            for name in due:
+                for msg in telemetry.BUILDERS[name](snap):
+                    self._broadcast(msg)
+
+    def _housekeeping(self, wall: float) -> None:
         now = self._link_now
         for proto in (self.params, self.mission):
             timer = proto.get_timer()
@@ -367,12 +398,6 @@ class AutopilotNode:
         if self.mission.current != self.vehicle.mission_seq and not self.mission.busy:
             if 0 <= self.vehicle.mission_seq < len(self.mission.items):
                 self.mission.set_current(self.vehicle.mission_seq)
-        due = self.streams.due(now)
-        if due:
-            snap = self.vehicle.snapshot()
-            for name in due:
-                for msg in telemetry.BUILDERS[name](snap):
-                    self._broadcast(msg)
         self._flush()
 
     def _failsafes(self, wall: float) -> None:

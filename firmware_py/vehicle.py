@@ -118,8 +118,11 @@ class Vehicle:
 
     def _progress(self, tau: float) -> None:
         if self._path_kind == "mission":
-            for seq, t_reach in self._path.reached:
-                if seq > self._reached_sent and tau >= t_reach:
+            reached = self._path.reached
+            while self._next_reach < len(reached) and tau >= reached[self._next_reach][1]:
+                seq = reached[self._next_reach][0]
+                self._next_reach += 1
+                if seq > self._reached_sent:
                     self._reached_sent = seq
                     self.events.append(("reached", seq))
             self.mission_seq = max(self.mission_seq, self._path.item_at(tau))
@@ -150,8 +153,12 @@ class Vehicle:
 
     def _fault_check(self) -> None:
         fdi = self.cstate.fdi[0]
+        if fdi[0] <= 0.5:                       # nothing detected (isolation implies detection)
+            return
         iso = self.cstate.isolated[0]
-        if fdi[0] > 0.5 and not self._fault_reported:
+        if self._fault_reported and iso.sum() == self._isolated_reported.sum():
+            return
+        if not self._fault_reported:
             self._fault_reported = True
             motors = np.flatnonzero(iso)
             est = self.cstate.f_filt[0]
@@ -336,6 +343,7 @@ class Vehicle:
 
     def _set_path(self, kind: str, path: Path, first: int) -> None:
         self._path, self._path_kind, self._path_t0, self._path_first = path, kind, self.t, first
+        self._next_reach = 0
 
     def _rest_row(self, x: np.ndarray) -> np.ndarray:
         row = np.zeros(11)

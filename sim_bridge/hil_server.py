@@ -37,7 +37,8 @@ import numpy as np
 
 from firmware_py.mavlink.command import CommandDispatcher
 from firmware_py.mavlink.dialect import aftc
-from firmware_py.mavlink.hil import PLANT_COMPID, is_armed, odometry_message, rotor_commands
+from firmware_py.mavlink.hil import (PLANT_COMPID, decode_actuators, encode_odometry, is_armed,
+                                     rotor_commands)
 from firmware_py.mavlink.wire import statustext
 from sim_bridge import dynamics, fault_commands
 from sim_bridge.plant import Plant
@@ -88,6 +89,14 @@ class HilServer:
         self._send_state(now)
 
     def receive_datagram(self, data: bytes, now: float) -> None:
+        fast = decode_actuators(data, self._w_max)           # the lockstep hot path
+        if fast is not None:
+            sysid, compid, t_usec, w, armed, _ = fast
+            if (sysid, compid) != (self.sysid, AUTOPILOT_COMPID):
+                self.counters["foreign"] += 1
+            else:
+                self._on_actuators(t_usec, w, armed, now)
+            return
         try:
             msgs = self._rx.parse_buffer(data) or []
         except Exception:        # robust parsing reports framing/CRC errors; anything else is garbage too
@@ -148,12 +157,14 @@ class HilServer:
             self._report()
 
     def _actuators(self, msg, now: float) -> None:
-        if self.lockstep and msg.time_usec != self.plant.time_usec:
+        self._on_actuators(msg.time_usec, rotor_commands(msg, self._w_max), is_armed(msg), now)
+
+    def _on_actuators(self, t_usec: int, w, armed: bool, now: float) -> None:
+        if self.lockstep and t_usec != self.plant.time_usec:
             self.counters["stale"] += 1
             return
         self.counters["actuators"] += 1
-        armed = is_armed(msg)
-        self._w_cmd = rotor_commands(msg, self._w_max) if armed else np.zeros(4)
+        self._w_cmd = w if armed else np.zeros(4)
         if not self.lockstep:
             self._last_command = now
         elif self.done or (not armed and self.plant.status[0] == dynamics.LANDED):
@@ -168,7 +179,7 @@ class HilServer:
 
     def _send_state(self, now: float) -> None:
         t = self.plant.time_usec
-        self._emit(odometry_message(t, self.plant.measured()))
+        self._out.append(encode_odometry(self._tx, t, self.plant.measured()))
         self.counters["states_sent"] += 1
         self._last_send, self._answered = now, False
         self._report(periodic=t >= self._next_truth)

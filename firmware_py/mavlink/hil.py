@@ -20,6 +20,7 @@ import numpy as np
 
 from firmware_py.frames import NedState, euler_from_quaternion, quaternion_from_euler, state_from_ned, state_to_ned
 from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.fastframe import FrameCodec
 
 NAN21 = [math.nan] * 21
 LOCKSTEP = aftc.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
@@ -75,3 +76,54 @@ def is_armed(msg) -> bool:
 
 # The plant is a component of the vehicle's system (same system id).
 PLANT_COMPID = aftc.MAV_COMP_ID_USER1
+
+
+# ---- the hot path: one frame each way per control period, packed directly ----------
+_ODOMETRY = FrameCodec(aftc.MAVLink_odometry_message)
+_ACTUATORS = FrameCodec(aftc.MAVLink_hil_actuator_controls_message)
+_ODOM_TAIL = tuple(NAN21) * 2 + (aftc.MAV_FRAME_LOCAL_NED, aftc.MAV_FRAME_LOCAL_NED, 0,
+                                 aftc.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+_ZEROS12 = (0.0,) * (N_CONTROLS - 4)
+
+
+def encode_odometry(mav, time_usec: int, x) -> bytes:
+    """Same bytes as odometry_message(time_usec, x).pack(mav) (mav unsigned)."""
+    s = state_to_ned(x)
+    return _ODOMETRY.encode(mav, (int(time_usec), *s.pos, *quaternion_from_euler(*s.euler),
+                                  *s.vel, *s.rates) + _ODOM_TAIL)
+
+
+def decode_odometry(frame: bytes, psi_near: float | None = None):
+    """(sysid, compid, time_usec, x) of a lone ODOMETRY frame; None: not one (use pymavlink).
+
+    ValueError if it is one but its content is not a usable state."""
+    got = _ODOMETRY.decode(frame)
+    if got is None:
+        return None
+    sysid, compid, v = got
+    if v[56] != aftc.MAV_FRAME_LOCAL_NED or v[57] != aftc.MAV_FRAME_LOCAL_NED:
+        raise ValueError("ODOMETRY frames must both be MAV_FRAME_LOCAL_NED")
+    if not math.isfinite(sum(v[1:14])):                 # any NaN or inf makes the sum so
+        raise ValueError("ODOMETRY has a non-finite field")
+    ned = NedState(v[1:4], v[8:11], euler_from_quaternion(v[4:8]), v[11:14])
+    return sysid, compid, v[0], state_from_ned(ned, psi_near)
+
+
+def encode_actuators(mav, time_usec: int, w_cmd, w_max: float, armed: bool, lockstep: bool) -> bytes:
+    """Same bytes as actuator_message(...).pack(mav) (mav unsigned)."""
+    u = [min(1.0, max(0.0, float(w_cmd[i]) / w_max)) for i in range(4)]
+    return _ACTUATORS.encode(mav, (int(time_usec), LOCKSTEP if lockstep else 0, *u, *_ZEROS12,
+                                   ARMED if armed else 0))
+
+
+def decode_actuators(frame: bytes, w_max: float):
+    """(sysid, compid, time_usec, rotor commands (4), armed, lockstep) of a lone frame, or None."""
+    got = _ACTUATORS.decode(frame)
+    if got is None:
+        return None
+    sysid, compid, v = got
+    w = np.empty(4)
+    for i in range(4):
+        u = v[2 + i]
+        w[i] = 0.0 if not math.isfinite(u) else min(1.0, max(0.0, u)) * w_max
+    return sysid, compid, v[0], w, bool(v[18] & ARMED), bool(v[1] & LOCKSTEP)

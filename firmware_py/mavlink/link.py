@@ -130,7 +130,9 @@ class Link:
 
     # ---- out -----------------------------------------------------------------
     def pack(self, msg) -> bytes:
-        return msg.pack(self.mav)
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256        # pack() alone does not advance it
+        return frame
 
     def relay(self, frame: bytes) -> bytes:
         """A MAVLink 2 frame from another component, re-signed if this link signs."""

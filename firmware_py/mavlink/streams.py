@@ -98,6 +98,10 @@ class StreamScheduler:
         if not all(math.isfinite(hz) and hz > 0 for hz in rates_hz.values()):
             raise ValueError("default rates must be finite and > 0 Hz")
         self._streams = {name: _Stream(1.0 / hz, 1.0 / hz) for name, hz in rates_hz.items()}
+        # Earliest deadline and last call, so that due() is one comparison when nothing is
+        # due: it runs every control period (500 Hz) on the lockstep hot path.
+        self._earliest = -math.inf
+        self._last_now = -math.inf
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL params 1, 2 -> MAV_RESULT."""
@@ -139,6 +143,10 @@ class StreamScheduler:
 
     def due(self, now: float) -> list[str]:
         """Names of the messages to send at now, each once, and advance their deadlines."""
+        if self._last_now <= now < self._earliest - _EPS_S:
+            self._last_now = now
+            return []
+        self._last_now = now
         out = []
         for name, s in self._streams.items():
             if s.interval_s is None:
@@ -152,14 +160,16 @@ class StreamScheduler:
             s.next = s.anchor + (math.floor((now - s.anchor + _EPS_S) / s.interval_s) + 1) * s.interval_s
             s.last = now
             out.append(name)
+        self._earliest = min((s.next for s in self._streams.values() if s.interval_s is not None),
+                             default=math.inf)
         return out
 
     def next_deadline(self) -> float | None:
         """Earliest deadline; -inf if a message is due at the next call, None if all are off."""
         return min((s.next for s in self._streams.values() if s.interval_s is not None), default=None)
 
-    @staticmethod
-    def _set(stream: _Stream, interval_s: float | None) -> None:
+    def _set(self, stream: _Stream, interval_s: float | None) -> None:
+        self._earliest = -math.inf
         stream.interval_s = interval_s
         if interval_s is not None and stream.last is not None:
             stream.anchor = stream.last
