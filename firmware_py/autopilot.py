@@ -56,8 +56,14 @@ def _home(text: str) -> Home:
         raise UserError(f"--home: expected LAT,LON,ALT: {err}") from None
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        # One line, no usage block (UserError's contract); exit 2 as argparse does.
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="aftc-autopilot", description=__doc__.split("\n")[0])
+    p = _Parser(prog="aftc-autopilot", description=__doc__.split("\n")[0])
     p.add_argument("--instance", type=int, default=0, help="N: sysid 1+N, ports offset by N")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="the plant's timestamps drive the clock")
@@ -132,7 +138,7 @@ class Shell:
         if args.gains:
             try:
                 values = gains_values(load_gains(args.gains))
-            except (OSError, ValueError) as err:
+            except (OSError, ValueError, TypeError) as err:     # TypeError: JSON of the wrong shape
                 raise UserError(f"--gains: {err}") from None
             for name, value in values.items():
                 if (reason := self.table.set(name, value)) is not None:

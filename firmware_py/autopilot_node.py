@@ -42,8 +42,7 @@ from firmware_py.mavlink.mission import CurrentChanged, MissionCleared, MissionP
 from firmware_py.mavlink.params import ParamChanged, ParamProtocol, ParamTable
 from firmware_py.mavlink.streams import StreamScheduler
 from firmware_py.mavlink.wire import statustext
-from firmware_py.parameters import core_config_from, failsafe_settings_from, nav_settings_from
-from firmware_py.vehicle import Vehicle, VehicleConfig
+from firmware_py.vehicle import Vehicle, vehicle_config
 
 log = logging.getLogger("aftc.autopilot")
 
@@ -71,14 +70,6 @@ class _PendingPlantCommand:
     msg: object
     deadline: float
     tries: int
-
-
-def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> VehicleConfig:
-    values = table.values()
-    return VehicleConfig(core=core_config_from(values), airframe=airframe,
-                         nav=nav_settings_from(values), failsafe=failsafe_settings_from(values),
-                         home=home, control_hz=float(values["LOOP_RATE"]),
-                         arm_checks=bool(values["COM_ARM_CHECKS"]))
 
 
 class AutopilotNode:

@@ -36,7 +36,9 @@ from firmware_py.mavlink.telemetry import VehicleSnapshot, fault_text
 from firmware_py.nav.path import (Path, goto_path, hold_path, land_path, mission_path, rtl_path,
                                   takeoff_path)
 from firmware_py.nav.plan import NavItem, PlanError, plan_from_items
-from firmware_py.parameters import FailsafeSettings, NavSettings, PlantAction
+from firmware_py.mavlink.params import ParamTable
+from firmware_py.parameters import (FailsafeSettings, NavSettings, PlantAction, core_config_from,
+                                    failsafe_settings_from, nav_settings_from)
 
 MAX_TILT_TO_ARM = 0.35           # rad: refuse to arm a vehicle lying on its side
 MAX_ALT_TO_ARM = 0.5             # m above home: arm on the ground only
@@ -56,6 +58,15 @@ class VehicleConfig:
     home: Home = field(default_factory=Home)
     control_hz: float = 500.0
     arm_checks: bool = True
+
+
+def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> VehicleConfig:
+    """The vehicle's configuration from its parameter table (one source for every setting)."""
+    values = table.values()
+    return VehicleConfig(core=core_config_from(values), airframe=airframe,
+                         nav=nav_settings_from(values), failsafe=failsafe_settings_from(values),
+                         home=home, control_hz=float(values["LOOP_RATE"]),
+                         arm_checks=bool(values["COM_ARM_CHECKS"]))
 
 
 class Vehicle:

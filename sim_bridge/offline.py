@@ -16,8 +16,13 @@ from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.flight_core import ND, CoreState, FlightCore
 from firmware_py.core.trajectories import make_trajectory
+from firmware_py.frames import Home
+from firmware_py.mavlink.params import ParamTable
+from firmware_py.parameters import PARAMS, values_from_core
+from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge import dynamics
 from sim_bridge.faults import FaultSchedule, MotorFault
+from sim_bridge.plant import Plant
 
 
 @dataclass(frozen=True)
@@ -36,6 +41,13 @@ class SimConfig:
     crash_angle_rad: float = 0.8
     diverge_pos_m: float = 50.0
     diverge_angle_rad: float = 1.4
+    # A mission instead of an analytic trajectory: the autopilot's whole logic (Vehicle:
+    # modes, navigator, core) flies it, armed in mission mode at t = 0, exactly as a
+    # lockstep flight over MAVLink does. params: autopilot parameters on top of `core`.
+    mission: tuple = ()
+    params: tuple = ()                        # ((NAME, value), ...)
+    start: tuple | None = None                # (x, y, z, psi) initial pose; None: ref start
+    home: Home = field(default_factory=Home)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
@@ -85,6 +97,8 @@ def initial_state(ref0: np.ndarray) -> np.ndarray:
 
 
 def simulate(cfg: SimConfig) -> FlightRecord:
+    if cfg.mission:
+        return _simulate_vehicle(cfg)
     wall0 = time.perf_counter()
     n = cfg.n_vehicles
     dt = 1.0 / cfg.control_hz
@@ -158,3 +172,81 @@ def _failure(X, REF, status, cfg: SimConfig) -> str:
     if err > cfg.diverge_pos_m:
         return "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m
     return ""
+
+
+def autopilot_table(cfg: SimConfig) -> ParamTable:
+    """The autopilot's parameters for cfg: its core settings, then cfg.params."""
+    table = ParamTable(PARAMS)
+    for name, value in list(values_from_core(cfg.core).items()) + list(cfg.params):
+        if (reason := table.set(name, value)) is not None:
+            raise ValueError(f"parameter {name} = {value!r}: {reason}")
+    table.set("LOOP_RATE", int(round(cfg.control_hz)))
+    return table
+
+
+def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
+    """A mission flown by the Vehicle (the autopilot's logic) on the Plant (the simulator's)."""
+    wall0 = time.perf_counter()
+    n = cfg.n_vehicles
+    vcfg = vehicle_config(autopilot_table(cfg), cfg.airframe, cfg.home)
+    period_usec = int(round(1e6 / cfg.control_hz))
+    x0 = initial_state_at(cfg.start)
+    plants = [Plant(cfg.airframe, x0=x0, period_usec=period_usec, substeps=cfg.physics_substeps,
+                    faults=cfg.faults if i == 0 else (), crash_speed_mps=cfg.crash_speed_mps,
+                    crash_angle_rad=cfg.crash_angle_rad) for i in range(n)]
+    vehicles = [Vehicle(vcfg) for _ in range(n)]
+    for v, p in zip(vehicles, plants):
+        v.control(0.0, p.measured())
+        reason = v.set_mission(tuple(cfg.mission)) or v.start_mission(0) or v.arm()
+        if reason:
+            raise ValueError(f"mission cannot be flown: {reason}")
+    steps = int(round(cfg.duration_s * cfg.control_hz))
+    every = int(round(cfg.control_hz / cfg.log_hz))
+    nlog = (steps + every - 1) // every
+    log_t = np.empty(nlog)
+    log_x = np.empty((nlog, n, 12))
+    log_ref = np.empty((nlog, n, 11))
+    log_wc = np.empty((nlog, n, 4))
+    log_w = np.empty((nlog, n, 4))
+    log_d = np.empty((nlog, n, ND))
+    log_eff = np.empty((nlog, n, 4))
+    X = np.empty((n, 12))
+    REF = np.empty((n, 11))
+    status = np.empty(n, dtype=np.int64)
+    completed, reason, k_end, li = True, "duration reached", steps, 0
+    for k in range(steps):
+        for i, (v, p) in enumerate(zip(vehicles, plants)):
+            w = v.control(p.time_s, p.measured())
+            if k % every == 0:
+                log_x[li, i] = p.X[0]
+                log_ref[li, i] = v._ref
+                log_wc[li, i] = w
+                log_w[li, i] = p.W[0]
+                log_d[li, i] = v._diag[0]
+                log_eff[li, i] = p.eff[0]
+            p.step(w)
+            X[i], REF[i], status[i] = p.X[0], v._ref, p.status[0]
+        if k % every == 0:
+            log_t[li] = k / cfg.control_hz
+            li += 1
+        if k % 25 == 0 or k == steps - 1:
+            why = _failure(X, REF, status, cfg)
+            if why:
+                completed, reason, k_end = False, why, k + 1
+                break
+    sl = slice(0, li)
+    cs = [v.cstate for v in vehicles]
+    return FlightRecord(
+        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
+        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
+        end_reason=reason, sim_time_s=k_end / cfg.control_hz, wall_time_s=time.perf_counter() - wall0,
+        detected=np.array([c.fdi[0, 0] > 0.5 for c in cs]), t_detect=np.array([c.fdi[0, 1] for c in cs]),
+        isolated=np.array([c.isolated[0] for c in cs]), f_est_final=np.array([c.f_filt[0] for c in cs]))
+
+
+def initial_state_at(start) -> np.ndarray:
+    """Resting pose (x, y, z, psi) as a state; None: the origin."""
+    x = np.zeros(12)
+    if start is not None:
+        x[0], x[2], x[4], x[10] = start
+    return x
