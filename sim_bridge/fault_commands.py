@@ -7,8 +7,9 @@ addressed to it from ground stations.
 - MAV_CMD_AFTC_INJECT_MOTOR_FAULT (dialect): p1 motor 1-4, p2 loss 0-1 (read for
   AFTC_FAULT_TYPE_LOE only: off is a total loss, stuck keeps the rotor's speed),
   p3 AFTC_FAULT_TYPE, p4 delay (simulated s, >= 0) from now, p5 absolute onset
-  (simulated s; NaN or negative: use the delay; an onset already past means now).
-  Over COMMAND_INT p5 is the integer field x, whole seconds (-1 to use the delay).
+  (simulated s > 0; 0, NaN or negative: use the delay, so a GCS that leaves the
+  unused params at 0 gets the delay; an onset already past means now).
+  Over COMMAND_INT p5 is the integer field x, whole seconds (0 to use the delay).
 - MAV_CMD_AFTC_CLEAR_MOTOR_FAULTS: p1 motor 1-4, 0 all.
 - MAV_CMD_INJECT_FAILURE (as PX4's failure injector): p1 FAILURE_UNIT_SYSTEM_MOTOR
   (other units UNSUPPORTED), p2 FAILURE_TYPE_OK (clear), _OFF, _STUCK (others
@@ -41,7 +42,7 @@ def inject_motor_fault(plant: Plant, cmd: Command) -> Outcome:
     kind = FAULT_KINDS[_integer(cmd, 3, 0, len(FAULT_KINDS) - 1)]
     loss = cmd.number(2, 0.0, 1.0) if kind == "loe" else 0.0
     absolute = cmd.params[4]
-    if math.isnan(absolute) or absolute < 0:
+    if not absolute > 0:                                  # 0, negative or NaN
         onset = plant.time_s + _decimal(cmd.number(4, 0.0))
     else:
         onset = _decimal(cmd.number(5, 0.0))

@@ -26,7 +26,7 @@
         <param index="2" label="Loss" minValue="0" maxValue="1">Loss of effectiveness (0-1), for AFTC_FAULT_TYPE_LOE.</param>
         <param index="3" label="Type" enum="AFTC_FAULT_TYPE">Fault type.</param>
         <param index="4" label="Delay" units="s" minValue="0">Delay from reception to onset, in simulated seconds (0 = now).</param>
-        <param index="5" label="Onset" units="s">Absolute onset in simulated seconds (NaN or negative: use Delay).</param>
+        <param index="5" label="Onset" units="s">Absolute onset in simulated seconds (0, NaN or negative: use Delay).</param>
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>
       </entry>
