@@ -190,6 +190,7 @@ class Shell:
             link.set_key(self.key, stamp)
         node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup),
                              self.table, links, hil, loop.time(), time.time())
+        node.vehicle.warm_up()             # compiled kernels loaded before the clock starts
         node.on_params_changed = self._save_params
         node.on_signing_key = self._save_key
         self.node = node
@@ -286,14 +287,22 @@ class Shell:
         node = getattr(self, "node", None)
         if node is None:
             return "aftc-autopilot: not started"
-        parts = [f"periods {node.ticks}", f"states {node.stats['states']}"]
+        parts = [f"periods {node.ticks}", f"states {node.stats['states']}",
+                 f"cpu {time.process_time():.2f} s"]
         if not self.lockstep and self.lateness:
             late = sorted(self.lateness)
-            parts.append(f"overruns {self.overruns} p99 lateness {1e3 * late[int(0.99 * (len(late) - 1))]:.3f} ms")
+            pct = lambda q: 1e3 * late[int(q * (len(late) - 1))]
+            parts.append(f"overruns {self.overruns} of {self.periods + self.overruns} periods, lateness "
+                         f"p50 {pct(0.5):.3f} p99 {pct(0.99):.3f} max {1e3 * late[-1]:.3f} ms")
         for link in node.links + [node.hil]:
             s = link.stats
-            parts.append(f"{link.name}: rx {s.received} tx {s.sent} bad {s.bad_frames} "
-                         f"badsig {s.bad_signature} unknown {s.unknown_ids} foreign {s.not_for_us}")
+            # On the HIL link the node counts unusable states (NaN, wrong frames) and frames
+            # from anyone but our plant itself: they belong in the link's bad / foreign.
+            hil = link is node.hil
+            bad = s.bad_frames + (node.stats["bad_states"] if hil else 0)
+            foreign = s.not_for_us + (node.stats["foreign"] if hil else 0)
+            parts.append(f"{link.name}: rx {s.received} tx {s.sent} bad {bad} "
+                         f"badsig {s.bad_signature} unknown {s.unknown_ids} foreign {foreign}")
         return "aftc-autopilot: " + ", ".join(parts)
 
 

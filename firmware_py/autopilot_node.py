@@ -431,8 +431,16 @@ class AutopilotNode:
         self._broadcast(statustext(text, severity))
 
     def _broadcast(self, msg) -> None:
+        # Unsigned links share one frame (one sequence number for the component, as
+        # MAVLink allows); a signing link needs its own signature.
+        shared = None
         for link in self.links:
-            frame = link.pack(msg)
+            if link.signing:
+                frame = link.pack(msg)
+            else:
+                if shared is None:
+                    shared = link.pack(msg)
+                frame = shared
             for dest in link.destinations(self._wall_last):
                 self._out.append((link, frame, dest))
 

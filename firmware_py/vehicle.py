@@ -127,6 +127,11 @@ class Vehicle:
         self._fault_check()
         return self._w
 
+    def warm_up(self) -> None:
+        """Run the compiled core once on a scratch state (loading its cache takes ~0.5 s)."""
+        self.core.step(CoreState.new(1), np.zeros((1, 12)), np.zeros((1, 11)), 0.0,
+                       np.zeros((1, 4)), np.zeros((1, ND)))
+
     def _progress(self, tau: float) -> None:
         if self._path_kind == "mission":
             reached = self._path.reached

@@ -26,6 +26,7 @@ import math
 import signal
 import socket
 import sys
+import time
 
 import numpy as np
 
@@ -251,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     stats = server.stats()
     counts = ", ".join(f"{k} {v}" for k, v in stats.items() if k != "time_s")
-    sys.stderr.write(f"aftc-sim: stopped ({why}) at t={stats['time_s']:.3f} s: {counts}\n")
+    sys.stderr.write(f"aftc-sim: stopped ({why}) at t={stats['time_s']:.3f} s: {counts}, "
+                     f"cpu {time.process_time():.2f} s\n")
     return 0
 
 

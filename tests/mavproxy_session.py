@@ -131,7 +131,7 @@ class MavproxySession:
 
 def mavproxy_command(master: str, sysid: int, workdir: Path, extra: tuple[str, ...] = ()) -> list[str]:
     return [sys.executable, "-u", "-m", "MAVProxy.mavproxy", f"--master={master}",
-            f"--target-system={sysid}", "--target-component=1", "--source-system=255",
+            f"--target-system={sysid}", "--source-system=255", "--cmd=set flushlogs 1",
             f"--state-basedir={workdir}", f"--logfile={workdir / 'mav.tlog'}",
             f"--default-modules={MODULES}", *extra]
 

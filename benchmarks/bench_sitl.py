@@ -1,0 +1,209 @@
+"""Two-process SITL speed: lockstep real-time factor, where a period's time goes, and
+real-time jitter.
+
+Run: make bench  (or .venv/bin/python benchmarks/bench_sitl.py [--realtime-s 60]).
+
+1. Lockstep: aftc-sim + aftc-autopilot on loopback fly the 100 s helix mission (55 %
+   loss of motor 1 at 40 s) while a pymavlink GCS receives the default telemetry
+   streams on the GCS and API links; real-time factor = simulated s / wall s from
+   arming to t = 100 s, and each process's CPU time.
+2. Per period, in one process without sockets: HIL codec (encode + decode, both ways),
+   autopilot control (Vehicle.control: navigator + core), node overhead
+   (housekeeping, telemetry), physics (Plant.step), and a UDP round trip between two
+   processes with the lockstep fast path.
+3. Real time at speedup 1 for --realtime-s s (a hovering vehicle): the autopilot's
+   period lateness p50 / p99 / max, overruns, and CPU use of each process.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from firmware_py.airframe import load_airframe  # noqa: E402
+from firmware_py.autopilot_node import AutopilotNode, NodeConfig  # noqa: E402
+from firmware_py.frames import Home  # noqa: E402
+from firmware_py.mavlink import hil  # noqa: E402
+from firmware_py.mavlink.dialect import aftc  # noqa: E402
+from firmware_py.mavlink.link import Link  # noqa: E402
+from firmware_py.mavlink.params import ParamTable  # noqa: E402
+from firmware_py.parameters import PARAMS  # noqa: E402
+from gcs_scripts.missions import helix_mission  # noqa: E402
+from sim_bridge.hil_server import HilServer  # noqa: E402
+from sim_bridge.plant import Plant, initial_state  # noqa: E402
+from sitl import sitl  # noqa: E402
+
+
+def machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}"
+
+
+def _cpu(log: str) -> float:
+    m = re.search(r"cpu ([0-9.]+) s", log)
+    return float(m.group(1)) if m else float("nan")
+
+
+def lockstep_helix(tmp: Path) -> dict:
+    items = helix_mission()
+    received = {"n": 0}
+    with sitl(tmp, sim_args=("--start", "20,10,0,0", "--fault", "1:0.55@40")) as s:
+        s.heartbeat()
+        assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
+        assert s.command(aftc.MAV_CMD_MISSION_START) == 0
+        t_arm = time.monotonic()
+        assert s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        t_sim, deadline = 0.0, time.monotonic() + 300
+        while t_sim < 100.0 and time.monotonic() < deadline:
+            m = s.conn.recv_match(blocking=True, timeout=1.0)
+            if m is None:
+                continue
+            received["n"] += 1
+            if m.get_type() == "AFTC_FAULT_STATUS":
+                t_sim = m.time_usec * 1e-6
+        wall = time.monotonic() - t_arm
+    return {"sim_s": t_sim, "wall_s": wall, "real_time_factor": t_sim / wall,
+            "gcs_messages_per_sim_s": received["n"] / t_sim,
+            "cpu_autopilot_s": _cpu(s.logs["autopilot"][1]), "cpu_plant_s": _cpu(s.logs["sim"][1])}
+
+
+def per_period_costs(n: int = 20000) -> dict:
+    """The same exchange as the two processes, in one process, timed piece by piece."""
+    af = load_airframe()
+    gcs, api, link = (Link("gcs", 1, 1, 0, ("127.0.0.1", 1)), Link("api", 1, 1, 1, ("127.0.0.1", 2)),
+                      Link("hil", 1, 1, 2, None))
+    node = AutopilotNode(NodeConfig(1, True, af, Home()), ParamTable(PARAMS), [gcs, api], link, 0.0, 1.7e9)
+    plant = Plant(af, x0=initial_state(20, 10, 0, 0))
+    node.vehicle.control(0.0, plant.measured())
+    node.vehicle.set_mission(helix_mission())
+    node.vehicle.start_mission(0)
+    node.vehicle.arm()
+    mav_p = aftc.MAVLink(None, 1, hil.PLANT_COMPID)
+    mav_a = aftc.MAVLink(None, 1, 1)
+    addr = ("127.0.0.1", 9)
+    t_codec = t_ctrl = t_phys = t_node = 0.0
+    clock = time.perf_counter
+    wall = 0.0
+    for _ in range(n):
+        wall += 1e-4
+        c0 = clock()
+        frame = hil.encode_odometry(mav_p, plant.time_usec, plant.measured())
+        _, _, t_usec, x = hil.decode_odometry(frame)
+        c1 = clock()
+        w = node.vehicle.control(t_usec / 1e6, x).copy()
+        c2 = clock()
+        node._w = w
+        node._last_t_usec = t_usec
+        node._send_actuators(t_usec) if node.plant_addr else None
+        node._advance(wall, t_usec / 1e6)
+        node._after_control(wall)
+        node.datagrams_to_send()
+        c3 = clock()
+        act = hil.encode_actuators(mav_a, t_usec, w, af.omega_max_rad_s, True, True)
+        _, _, _, w_cmd, _, _ = hil.decode_actuators(act, af.omega_max_rad_s)
+        c4 = clock()
+        plant.step(w_cmd)
+        c5 = clock()
+        t_codec += (c1 - c0) + (c4 - c3)
+        t_ctrl += c2 - c1
+        t_node += c3 - c2
+        t_phys += c5 - c4
+    us = lambda t: 1e6 * t / n
+    return {"periods": n, "codec_us": us(t_codec), "control_us": us(t_ctrl),
+            "node_telemetry_us": us(t_node), "physics_us": us(t_phys),
+            "total_compute_us": us(t_codec + t_ctrl + t_node + t_phys)}
+
+
+_PING = r'''
+import socket, sys, time
+from firmware_py.mavlink.udp import spin_receive
+role, a, b, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.setblocking(False)
+s.bind(("127.0.0.1", a if role == "a" else b))
+peer = ("127.0.0.1", b if role == "a" else a)
+got = []
+if role == "a":
+    time.sleep(0.5); t = time.perf_counter()
+    for i in range(n):
+        s.sendto(b"x" * 245, peer)
+        while not spin_receive(s, lambda d, ad: None, max_burst=1):
+            pass
+    print((time.perf_counter() - t) / n * 1e6)
+    s.sendto(b"q", peer)
+else:
+    def h(d, ad):
+        got.append(d)
+        s.sendto(b"y" * 92, peer)
+    while not got or got[-1] != b"q":
+        spin_receive(s, h, max_burst=1)
+'''
+
+
+def udp_round_trip(n: int = 20000) -> float:
+    from sitl import free_ports
+    a, b = free_ports(2)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    echo = subprocess.Popen([sys.executable, "-c", _PING, "b", str(a), str(b), str(n)], env=env)
+    out = subprocess.run([sys.executable, "-c", _PING, "a", str(a), str(b), str(n)], env=env,
+                         capture_output=True, text=True, timeout=120)
+    echo.wait(timeout=10)
+    return float(out.stdout.strip())
+
+
+def realtime(tmp: Path, seconds: float) -> dict:
+    with sitl(tmp, lockstep=False) as s:
+        s.heartbeat()
+        assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 2.0) == 0
+        end = time.monotonic() + seconds
+        stop = threading.Event()
+
+        def beat():
+            while not stop.wait(1.0):
+                s.heartbeat()
+        threading.Thread(target=beat, daemon=True).start()
+        while time.monotonic() < end:
+            s.conn.recv_match(blocking=True, timeout=0.5)
+        stop.set()
+    log = s.logs["autopilot"][1]
+    m = re.search(r"overruns (\d+) of (\d+) periods, lateness p50 ([0-9.]+) p99 ([0-9.]+) max ([0-9.]+) ms", log)
+    return {"seconds": seconds, "overruns": int(m.group(1)), "periods": int(m.group(2)),
+            "overrun_fraction": int(m.group(1)) / int(m.group(2)),
+            "lateness_ms": {"p50": float(m.group(3)), "p99": float(m.group(4)), "max": float(m.group(5))},
+            "cpu_autopilot": _cpu(log) / seconds, "cpu_plant": _cpu(s.logs["sim"][1]) / seconds}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--realtime-s", type=float, default=60.0, help="real-time run length (0: skip)")
+    p.add_argument("--json", default=str(ROOT / "out" / "bench_sitl.json"))
+    args = p.parse_args(argv)
+    out = {"machine": machine(), "load_avg_before": os.getloadavg()}
+    with tempfile.TemporaryDirectory() as tmp:
+        out["lockstep_helix_100s"] = lockstep_helix(Path(tmp) / "lockstep")
+        print("lockstep:", json.dumps(out["lockstep_helix_100s"]))
+        out["per_period"] = per_period_costs()
+        out["per_period"]["udp_round_trip_us"] = udp_round_trip()
+        print("per period:", json.dumps(out["per_period"]))
+        if args.realtime_s > 0:
+            out["realtime"] = realtime(Path(tmp) / "rt", args.realtime_s)
+            print("real time:", json.dumps(out["realtime"]))
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+    print(f"written {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
