@@ -118,6 +118,32 @@ def _read_param(s: Sitl, name: str, timeout: float = 5.0):
     return None
 
 
+def _download(s: Sitl, timeout: float = 15.0):
+    """The mission over the API link, asking again while the vehicle is busy.
+
+    MAVProxy sends no MISSION_ACK after its download (`wp list`): the vehicle ends that
+    transfer at its timeout (1.5 s) and answers another GCS MAV_MISSION_DENIED until then.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s.conn.mav.mission_request_list_send(SYSID, 1, aftc.MAV_MISSION_TYPE_MISSION)
+        m = s.recv(["MISSION_COUNT", "MISSION_ACK"], timeout=2.0)
+        if m is not None and m.get_type() == "MISSION_COUNT":
+            break
+        if m is not None:
+            time.sleep(0.3)                     # DENIED: the other transfer is still open
+    else:
+        return None
+    items = []
+    while len(items) < m.count and time.monotonic() < deadline:
+        s.conn.mav.mission_request_int_send(SYSID, 1, len(items), aftc.MAV_MISSION_TYPE_MISSION)
+        it = s.recv("MISSION_ITEM_INT", timeout=1.0, cond=lambda it: it.seq == len(items))
+        if it is not None:
+            items.append(it)
+    s.conn.mav.mission_ack_send(SYSID, 1, aftc.MAV_MISSION_ACCEPTED, aftc.MAV_MISSION_TYPE_MISSION)
+    return items if len(items) == m.count else None
+
+
 def _tlog(path: Path) -> list:
     use_dialect()
     log = mavutil.mavlink_connection(str(path))
@@ -163,7 +189,7 @@ def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     assert [(int(c), int(f)) for c, f, *_ in listed] == [(it.command, it.frame) for it in items]
     assert all(round(float(lat) * 1e7) == it.x and round(float(lon) * 1e7) == it.y
                for (_, _, lat, lon, *_), it in zip(listed, items) if it.frame != aftc.MAV_FRAME_MISSION)
-    got = s.download()
+    got = _download(s)
     assert got is not None and len(got) == len(items)
     assert all(_same_item(g, w) for g, w in zip(got, items)), (got, items)
 

@@ -210,8 +210,9 @@ def link_counters(summary: str) -> dict[str, dict[str, int]]:
 
 
 def plant_counters(summary: str) -> dict[str, float]:
-    m = re.search(r"at t=([\d.]+) s: (.*)$", summary.strip())
+    """Sim time and the integer counters of the plant's exit summary."""
+    m = re.search(r"stopped \((\w+)\) at t=([\d.]+) s: (.*)$", summary.strip())
     assert m, summary
-    out = {"time_s": float(m[1])}
-    out |= {k: int(v) for k, v in (item.rsplit(" ", 1) for item in m[2].split(", "))}
+    out: dict[str, float] = {"why": m[1], "time_s": float(m[2])}
+    out |= {k: int(v) for k, v in re.findall(r"(\w+) (\d+)(?=,|$)", m[3])}
     return out
