@@ -100,6 +100,7 @@ class AutopilotNode:
         self._pending: dict[int, _PendingPlantCommand] = {}
         self.ticks = 0
         self._housekept = -math.inf
+        self._last_mode, self._last_armed_sent = None, None
         self.stats = {"states": 0, "stale_states": 0, "bad_states": 0, "foreign": 0,
                       "relayed": 0, "routed_to_plant": 0}
         commander.register(self)
@@ -366,6 +367,10 @@ class AutopilotNode:
             self._housekept = wall
             self._housekeeping(wall)
         due = self.streams.due(self._link_now)
+        if self.vehicle.mode != self._last_mode or self.vehicle.armed != self._last_armed_sent:
+            # the spec wants CURRENT_MODE on every change; a HEARTBEAT tells a GCS at once
+            self._last_mode, self._last_armed_sent = self.vehicle.mode, self.vehicle.armed
+            due = list(dict.fromkeys(due + ["CURRENT_MODE", "HEARTBEAT"]))
         if due:
             snap = self.vehicle.snapshot()
             for name in due:

@@ -263,12 +263,22 @@ class Vehicle:
         if not 0 <= first < len(self.items):
             return f"mission item {first} out of range"
         self.mission_seq = first
+        self._resume_speed(first)
         self._switch("mission")
         return None
+
+    def _resume_speed(self, first: int) -> None:
+        """Entering a mission at `first`: the speed its DO_CHANGE_SPEED items set before it."""
+        for item in self.plan[:first]:
+            if item.kind == "speed" and item.speed > 0:
+                self.speed = item.speed
+            elif item.kind == "speed" and item.speed == -2.0:
+                self.speed = self.cfg.nav.speed_m_s
 
     def set_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT (already validated by the mission protocol)."""
         self.mission_seq = seq
+        self._resume_speed(seq)
         if self.mode == "mission":
             self._switch("mission")
 

@@ -37,8 +37,6 @@ from gcs_scripts.missions import helix_mission, square_mission
 from mavproxy_session import start_mavproxy, wpl_text, write_wpl
 from sitl import Sitl, free_ports, start_autopilot, start_sim, stop
 
-pytest.importorskip("MAVProxy", reason="MAVProxy is in the test extra: pip install -e '.[test]'")
-
 SYSID = 1
 SQUARE = Square(side=2.0, height=2.0, climb_s=3.0, first_corner_s=4.0, leg_s=3.0)
 ARMED = aftc.MAV_MODE_FLAG_SAFETY_ARMED

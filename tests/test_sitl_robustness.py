@@ -211,8 +211,351 @@ def link_counters(summary: str) -> dict[str, dict[str, int]]:
 
 def plant_counters(summary: str) -> dict[str, float]:
     """Sim time and the integer counters of the plant's exit summary."""
-    m = re.search(r"stopped \((\w+)\) at t=([\d.]+) s: (.*)$", summary.strip())
+    m = re.search(r"stopped \(([^)]*)\) at t=([\d.]+) s: (.*)$", summary.strip())
     assert m, summary
     out: dict[str, float] = {"why": m[1], "time_s": float(m[2])}
     out |= {k: int(v) for k, v in re.findall(r"(\w+) (\d+)(?=,|$)", m[3])}
     return out
+
+
+# ---- small helpers over the harness -------------------------------------------------------
+
+def drain(s, limit_s: float = 5.0) -> None:
+    """Drop what the GCS connection has buffered (telemetry never pauses: until empty)."""
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline and s.conn.recv_match(blocking=False) is not None:
+        pass
+
+
+def ask(s, send, kind, cond=None, tries: int = 3, timeout: float = 2.0):
+    """send(), then the first `kind` of our vehicle satisfying cond; resent up to tries
+    times (a datagram can be lost, or its frame spoiled by a truncated one before it)."""
+    for _ in range(tries):
+        send()
+        m = s.recv(kind, timeout=timeout, cond=cond)
+        if m is not None:
+            return m
+    return None
+
+
+def statustext(s, text: str, timeout: float = 5.0):
+    return s.recv("STATUSTEXT", timeout=timeout, cond=lambda m: m.text == text)
+
+
+def ends_within(proc: subprocess.Popen, sig: int | None, bound: float) -> float:
+    """Send sig (None: just wait) and return how long the process took to end (fails
+    after bound + 5 s, leaving it to the harness to kill)."""
+    t0 = time.monotonic()
+    if sig is not None:
+        proc.send_signal(sig)
+    try:
+        proc.wait(timeout=bound + 5.0)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{proc.args[2]} did not end {bound + 5:.0f} s after signal {sig}")
+    return time.monotonic() - t0
+
+
+def end_times(procs: list[subprocess.Popen], t0: float, limit: float) -> list[float]:
+    """When each process ended, in s after t0 (polled every 10 ms; fails after limit)."""
+    ended: dict[int, float] = {}
+    while len(ended) < len(procs):
+        for i, proc in enumerate(procs):
+            if i not in ended and proc.poll() is not None:
+                ended[i] = time.monotonic() - t0
+        if time.monotonic() - t0 > limit:
+            pytest.fail(f"not ended {limit:.0f} s after the signal: "
+                        f"{[p.args[2] for i, p in enumerate(procs) if i not in ended]}")
+        time.sleep(0.01)
+    return [ended[i] for i in range(len(procs))]
+
+
+def takeoff(s, altitude: float = 3.0) -> None:
+    """Arm and climb (NAV_TAKEOFF arms a disarmed vehicle), until above 1.5 m."""
+    assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, altitude) == ACCEPTED
+    assert s.recv("LOCAL_POSITION_NED", timeout=20.0, cond=lambda m: -m.z > 1.5) is not None
+
+
+def param_value(s, name: str):
+    m = ask(s, lambda: s.conn.mav.param_request_read_send(s.sysid, 1, name.encode(), -1),
+            "PARAM_VALUE", cond=lambda m: m.param_id == name)
+    return None if m is None else m.param_value
+
+
+def assert_summary(log: tuple[int, str], prog: str) -> str:
+    """Exit code 0, one summary line from prog on stderr, no traceback; the summary."""
+    code, err = log
+    assert code == 0, err
+    assert "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.startswith(f"{prog}: ")]
+    assert lines and (lines[-1].startswith("aftc-autopilot: periods") or "stopped" in lines[-1]), err
+    return lines[-1]
+
+
+class Track:
+    """LOCAL_POSITION_NED against the reference (POSITION_TARGET_LOCAL_NED) of the same
+    moment (within 50 ms of simulated time): tracking error and distance from the helix axis."""
+
+    def __init__(self) -> None:
+        self.target = None
+        self.samples: list[tuple[float, float, float]] = []     # (sim s, error m, radius m)
+
+    def feed(self, m) -> None:
+        if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+            self.target = m
+        elif m.get_type() == "LOCAL_POSITION_NED" and self.target is not None \
+                and abs(m.time_boot_ms - self.target.time_boot_ms) <= 50:
+            t = self.target
+            self.samples.append((m.time_boot_ms * 1e-3, math.dist((m.x, m.y, m.z), (t.x, t.y, t.z)),
+                                 math.dist((m.x, m.y), HELIX_CENTRE_NED)))
+
+
+# ---- 1. bad input during a flight ---------------------------------------------------------
+
+def test_bad_datagrams_on_every_port_during_a_lockstep_flight(tmp_path):
+    rng = random.Random(20240601)
+    (plant_port,) = free_ports(1)
+    lo = "127.0.0.1"
+    with sitl(tmp_path, sim_args=HELIX_START + ("--bind", f"{lo}:{plant_port}")) as s:
+        p, sysid = s.ports, s.sysid
+        targets = {"gcs": (junk(rng, 10_000, gcs_junk_templates(sysid)), (lo, p["gcs_bind"])),
+                   "api": (junk(rng, 10_000, gcs_junk_templates(sysid)), (lo, p["api_bind"])),
+                   "hil": (junk(rng, 10_000, hil_junk_templates(sysid)), (lo, p["hil"])),
+                   "plant": (junk(rng, 10_000, plant_junk_templates(sysid)), (lo, plant_port))}
+        s.heartbeat()
+        items = helix_mission()
+        assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
+        assert s.command(aftc.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
+        assert s.command(ARM, 1) == ACCEPTED
+        assert s.wait_sim_time(5.0, timeout=20.0) is not None
+
+        # 40 000 bad datagrams, about 2000 a second to each port, while the helix is flown
+        sent: dict[str, int] = {}
+        blaster = threading.Thread(target=lambda: sent.update(blast(targets, rate_hz=2000.0)), daemon=True)
+        blaster.start()
+        track = Track()
+        deadline = time.monotonic() + 60.0
+        while blaster.is_alive() and time.monotonic() < deadline:
+            m = s.recv(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], timeout=5.0)
+            assert m is not None, "telemetry stopped under the bad input"
+            track.feed(m)
+        blaster.join(timeout=10.0)
+        assert not blaster.is_alive()
+        assert sent == dict.fromkeys(targets, 10_000)
+        assert s.autopilot.poll() is None and s.sim.poll() is None
+        during = track.samples
+        assert len(during) >= 10, during
+        t_first, t_last = during[0][0], during[-1][0]
+        assert t_last - t_first > 2.0, (t_first, t_last)             # sim time went on
+        worst = max(e for _, e, _ in during)
+        assert worst < 0.5, worst                                   # on the reference (~3 cm nominal)
+        assert all(abs(r - HELIX_RADIUS) < 0.5 for _, _, r in during)   # and the reference on the helix
+        after = s.wait_sim_time(t_last + 2.0, timeout=20.0)
+        assert after is not None
+
+        # the protocols' answers, asked once the storm is over
+        time.sleep(0.5)
+        drain(s)
+        assert param_value(s, "SMC_R_K") == 200.0                 # the storm's PARAM_SETs all refused
+        for value, reason in ((NAN, "NaN"), (INF, "infinite"), (1e9, "out of range [0, 10000]")):
+            assert s.set_param("SMC_P_K", value) == 200.0           # PARAM_VALUE with the old value
+            assert statustext(s, f"SMC_P_K refused: {reason}") is not None
+        mission = aftc.MAV_MISSION_TYPE_MISSION
+        ack = ask(s, lambda: s.conn.mav.mission_count_send(sysid, 1, 65535, mission), "MISSION_ACK")
+        assert ack is not None and ack.type == aftc.MAV_MISSION_NO_SPACE
+        req = ask(s, lambda: s.conn.mav.mission_count_send(sysid, 1, 2, mission), "MISSION_REQUEST_INT")
+        assert req is not None and req.seq == 0
+        out_of_sequence = items[2].to_message((sysid, 1))
+        out_of_sequence.seq = 1
+        req = ask(s, lambda: s.conn.mav.send(out_of_sequence), "MISSION_REQUEST_INT")
+        assert req is not None and req.seq == 0                     # ignored, item 0 asked again
+        s.conn.mav.mission_ack_send(sysid, 1, aftc.MAV_MISSION_OPERATION_CANCELLED, mission)
+        current = s.recv("MISSION_CURRENT", timeout=5.0, cond=lambda m: m.total == len(items))
+        assert current is not None                                   # the helix is still the mission
+        assert s.command(ARM, NAN) == DENIED
+        assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 1e9) == DENIED
+        assert s.command(aftc.MAV_CMD_DO_SET_MODE, 1, 1e9, -3) == DENIED
+        assert s.command(aftc.MAV_CMD_DO_SET_MODE, NAN, 4, 6) == DENIED
+        assert s.command(INJECT, 9, 0.5) == DENIED                  # answered by the plant
+        assert s.command(INJECT, 1, NAN) == DENIED
+        assert s.command(39999, 1, 2, 3) == UNSUPPORTED
+        hb = s.recv("HEARTBEAT", timeout=5.0)
+        assert hb.base_mode & ARMED_FLAG and hb.custom_mode == modes.custom_mode_of("mission")
+
+        # MISSION_COUNT 0 is a valid clear: the vehicle leaves the mission and holds where it is
+        ack = ask(s, lambda: s.conn.mav.mission_count_send(sysid, 1, 0, mission), "MISSION_ACK")
+        assert ack is not None and ack.type == aftc.MAV_MISSION_ACCEPTED
+        hb = s.recv("HEARTBEAT", timeout=5.0, cond=lambda m: m.custom_mode == modes.custom_mode_of("hold"))
+        assert hb is not None and hb.base_mode & ARMED_FLAG
+        t_hold = s.sim_time()
+        track = Track()
+        while (m := s.recv(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], timeout=5.0)) is not None:
+            track.feed(m)
+            if track.samples and track.samples[-1][0] > t_hold + 3.0:
+                break
+        assert track.samples and track.samples[-1][0] > t_hold + 3.0
+        assert max(e for _, e, _ in track.samples) < 0.5
+        assert s.autopilot.poll() is None and s.sim.poll() is None
+
+    ap = link_counters(assert_summary(s.logs["autopilot"], "aftc-autopilot"))
+    plant = plant_counters(assert_summary(s.logs["sim"], "aftc-sim"))
+    print("autopilot", ap, "\nplant", plant)
+    for link in ("gcs", "api", "hil"):
+        for counter in ("bad", "unknown", "foreign"):
+            assert ap[link][counter] > 0, (link, counter, ap)
+        assert ap[link]["badsig"] == 0
+    for counter in ("bad_datagrams", "foreign", "stale"):
+        assert plant[counter] > 0, (counter, plant)
+
+
+# ---- 2. SIGINT and SIGTERM ----------------------------------------------------------------
+
+SIGNAL_BOUND_S = 2.0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signals_end_each_process_cleanly_idle_and_in_flight(tmp_path, sig):
+    params = tmp_path / "ap0" / "params.json"
+    # idle (disarmed on the ground): a parameter changed, then the autopilot, then the plant
+    with sitl(tmp_path) as s:
+        assert s.set_param("SMC_R_K", 150.0) == 150.0
+        assert json.loads(params.read_text())["params"]["SMC_R_K"] == 150.0
+        assert s.sim_time() is not None
+        idle_ap = ends_within(s.autopilot, sig, SIGNAL_BOUND_S)
+        assert s.sim.poll() is None                  # the plant waits for an autopilot
+        idle_sim = ends_within(s.sim, sig, SIGNAL_BOUND_S)
+    assert idle_ap < SIGNAL_BOUND_S and idle_sim < SIGNAL_BOUND_S, (idle_ap, idle_sim)
+    assert_summary(s.logs["autopilot"], "aftc-autopilot")
+    assert plant_counters(assert_summary(s.logs["sim"], "aftc-sim"))["why"] == sig.name
+    saved = json.loads(params.read_text())                      # intact JSON, the new value
+    assert saved["version"] == 1 and saved["params"]["SMC_R_K"] == 150.0
+    assert sorted(f.name for f in params.parent.iterdir()) == ["params.json"]   # no temp file left
+
+    # restarted on the same data dir: the value is read back; then both signalled in flight
+    with sitl(tmp_path) as s:
+        assert param_value(s, "SMC_R_K") == 150.0
+        takeoff(s)
+        t1 = s.sim_time()
+        t2 = s.wait_sim_time(t1 + 1.0, timeout=10.0)
+        assert t2 is not None                        # flying, the lockstep clock running
+        t0 = time.monotonic()
+        s.autopilot.send_signal(sig)
+        s.sim.send_signal(sig)
+        flight_ap, flight_sim = end_times([s.autopilot, s.sim], t0, SIGNAL_BOUND_S + 5.0)
+    print(f"{sig.name}: idle autopilot {idle_ap:.3f} s, plant {idle_sim:.3f} s; "
+          f"in flight autopilot {flight_ap:.3f} s, plant {flight_sim:.3f} s")
+    assert flight_ap < SIGNAL_BOUND_S and flight_sim < SIGNAL_BOUND_S, (flight_ap, flight_sim)
+    assert_summary(s.logs["autopilot"], "aftc-autopilot")
+    sim = plant_counters(assert_summary(s.logs["sim"], "aftc-sim"))
+    assert sim["why"] == sig.name and sim["time_s"] >= t2
+    assert json.loads(params.read_text())["params"]["SMC_R_K"] == 150.0
+
+
+# ---- 3. two instances side by side --------------------------------------------------------
+
+def _sources(conn, window_s: float) -> tuple[set[int], set[int], int]:
+    """(system ids of HEARTBEATs, of any message, message count) read off conn for window_s."""
+    heartbeats, systems, n = set(), set(), 0
+    deadline = time.monotonic() + window_s
+    while time.monotonic() < deadline:
+        m = conn.recv_match(blocking=True, timeout=0.2)
+        if m is None or m.get_type() == "BAD_DATA":
+            continue
+        n += 1
+        systems.add(m.get_srcSystem())
+        if m.get_type() == "HEARTBEAT":
+            heartbeats.add(m.get_srcSystem())
+    return heartbeats, systems, n
+
+
+def test_two_instances_fly_at_once_without_crosstalk(tmp_path):
+    fault_at = 8.0
+    with sitl(tmp_path, instance=0) as a, \
+            sitl(tmp_path, instance=1, sim_args=("--fault", f"2:0.4@{fault_at:g}")) as b:
+        assert (a.sysid, b.sysid) == (1, 2)
+        assert a.data_dir != b.data_dir
+        for s in (a, b):
+            s.heartbeat()
+            takeoff(s)
+        for s in (a, b):
+            heartbeats, systems, n = _sources(s.conn, 1.5)
+            assert n > 20 and heartbeats == {s.sysid} and systems == {s.sysid}, (s.sysid, heartbeats, systems)
+
+        # instance 1's plant loses 40 % of motor 2: detected and isolated there only
+        det = b.recv("AFTC_FAULT_STATUS", timeout=40.0, cond=lambda m: m.detected and m.isolated_mask & 0b0010)
+        assert det is not None
+        assert det.isolated_mask == 0b0010 and det.detection_time >= fault_at
+        assert 0.25 < det.loss_estimate[1] < 0.6 and max(det.loss_estimate[j] for j in (0, 2, 3)) < 0.1
+        truth = b.recv("AFTC_PLANT_TRUTH", timeout=10.0)
+        assert truth is not None and truth.effectiveness[1] == pytest.approx(0.6, abs=1e-6)
+        t_b = det.time_usec * 1e-6
+        assert a.wait_sim_time(t_b + 5.0, timeout=40.0) is not None
+        drain(a)
+        for _ in range(10):
+            st = a.recv("AFTC_FAULT_STATUS", timeout=5.0)
+            assert st is not None and st.time_usec * 1e-6 > t_b
+            assert st.detected == 0 and st.isolated_mask == 0 and max(st.loss_estimate) < 0.05
+        truth = a.recv("AFTC_PLANT_TRUTH", timeout=10.0)
+        assert truth is not None and list(truth.effectiveness) == [1.0] * 4
+        for s in (a, b):
+            lp = s.recv("LOCAL_POSITION_NED", timeout=5.0)
+            assert lp is not None and -lp.z > 2.0                  # both still flying
+            heartbeats, systems, _ = _sources(s.conn, 1.0)
+            assert heartbeats == {s.sysid} and systems == {s.sysid}
+    for s in (a, b):
+        assert_summary(s.logs["autopilot"], "aftc-autopilot")
+        assert_summary(s.logs["sim"], "aftc-sim")
+
+
+def test_default_ports_of_instance_1(tmp_path):
+    """The port scheme without flags: computed by the CLI always, and really used when the
+    ports are free on this machine (someone else's 14550 must not fail the suite)."""
+    from firmware_py.autopilot import Shell, parse_args
+    from sim_bridge import sim_process
+
+    shell = Shell(parse_args(["--instance", "1", "--lockstep", "--data-dir", str(tmp_path / "d")]))
+    assert shell.sysid == 2
+    assert shell.gcs_bind == ("127.0.0.1", 18571) and shell.gcs_peer == ("127.0.0.1", 14550)
+    assert shell.api_bind == ("127.0.0.1", 14581) and shell.api_peer == ("127.0.0.1", 14541)
+    assert shell.hil_bind == ("127.0.0.1", 4561)
+    sim_args = sim_process._parser().parse_args(["--instance", "1", "--lockstep"])
+    assert sim_args.autopilot is None and sim_args.instance == 1     # main() sends to HIL_PORT + 1
+    assert sim_process.HIL_PORT + sim_args.instance == 4561
+
+    probes = []
+    try:
+        for port in (18571, 14581, 4561, 14550):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            probes.append(sock)
+            sock.bind(("127.0.0.1", port))
+    except OSError:
+        return                                     # taken here: the computed defaults are the check
+    finally:
+        for sock in probes:
+            sock.close()
+    from gcs_scripts.connection import connect
+    conn = connect("udpin:127.0.0.1:14550")
+    ap = subprocess.Popen([sys.executable, "-m", "firmware_py.autopilot", "--instance", "1", "--lockstep",
+                           "--data-dir", str(tmp_path / "d")], cwd=ROOT,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sim = subprocess.Popen([sys.executable, "-m", "sim_bridge.sim_process", "--instance", "1", "--lockstep"],
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        seen = set()
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not {"HEARTBEAT", "LOCAL_POSITION_NED"} <= seen:
+            if ap.poll() is not None:
+                break
+            m = conn.recv_match(type=["HEARTBEAT", "LOCAL_POSITION_NED"], blocking=True, timeout=0.5)
+            if m is not None:
+                assert m.get_srcSystem() == 2
+                seen.add(m.get_type())
+    finally:
+        for proc in (sim, ap):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        errs = [proc.communicate(timeout=10)[1] for proc in (sim, ap)]
+        conn.close()
+    if ap.returncode == 2 and "cannot bind" in errs[1]:
+        return                                     # a port was taken meanwhile by someone else
+    assert seen == {"HEARTBEAT", "LOCAL_POSITION_NED"}, errs     # the plant found 4561 by itself
+    assert (ap.returncode, sim.returncode) == (0, 0), errs

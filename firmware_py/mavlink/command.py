@@ -63,7 +63,8 @@ Handler = Callable[[Command], "Outcome | int"]   # an int is a bare MAV_RESULT
 
 
 def command_name(command: int) -> str:
-    entry = mavlink2.enums["MAV_CMD"].get(command)
+    from firmware_py.mavlink.dialect import aftc      # the project's commands too; lazy: generated
+    entry = aftc.enums["MAV_CMD"].get(command)
     return entry.name.removeprefix("MAV_CMD_") if entry else str(command)
 
 
