@@ -1,11 +1,14 @@
 """Drive MAVProxy (the third-party ground station, from PyPI) as a subprocess.
 
-MAVProxy reads its commands on stdin (its interactive shell: `input()` on a pipe)
-and prints to stdout; a reader thread moves stdout lines to a queue, and every wait
-has a deadline. It runs headless: no console, map or other GUI module is loaded,
-HOME points inside the test's directory (no ~/.mavinit.scr, no ~/.mavproxy), DISPLAY
-is unset, and its telemetry log (.tlog, every frame it received, timestamped) goes to
-the test's directory.
+MAVProxy reads its commands on stdin (its interactive shell: `input()` on a pipe;
+--daemon and --non-interactive would stop it reading them) and prints to stdout; a
+reader thread moves stdout lines to a queue, and every wait has a deadline. It runs
+headless: only the modules a session needs are loaded (no console, map or other
+window: --default-modules), HOME points inside the test's directory (no
+~/.mavinit.scr, no ~/.mavproxy), DISPLAY is unset. Its telemetry log (--logfile: every
+frame it received or sent, our AFTC_* ones too, timestamped) is flushed on every
+packet (`set flushlogs 1`), so it is complete when MAVProxy exits. MAVLink 2 is
+MAVProxy's default; it decodes with its `all` dialect and ignores ids it does not know.
 
 Also: the QGC WPL 110 file that `wp load` reads, written from our MissionItems.
 """
@@ -91,9 +94,7 @@ class MavproxySession:
 
     def command(self, command: str, pattern: str, timeout: float = 10.0) -> re.Match:
         """Send a command and wait for the line that answers it."""
-        mark = len(self.lines)
-        self._drain(0)
-        mark = len(self.lines)
+        mark = self.mark()
         self.send(command)
         return self.expect(pattern, timeout, since=mark)
 

@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import signal
 import socket
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +16,8 @@ from pathlib import Path
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID
 from gcs_scripts.connection import connect
+from gcs_scripts import processes
+from gcs_scripts.processes import start_vehicle, stop_process as stop  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -134,39 +133,15 @@ class Sitl:
         return None
 
 
-def _py(module: str, *args: str) -> list[str]:
-    return [sys.executable, "-m", module, *args]
-
-
 def start_autopilot(data_dir: Path, ports: dict, instance: int, lockstep: bool, speedup: float,
                     extra: tuple[str, ...] = ()) -> subprocess.Popen:
-    clock = ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
-    cmd = _py("firmware_py.autopilot", "--instance", str(instance), *clock,
-              "--gcs", f"127.0.0.1:{ports['gcs']}", "--gcs-bind", f"127.0.0.1:{ports['gcs_bind']}",
-              "--api", f"127.0.0.1:{ports['api']}", "--api-bind", f"127.0.0.1:{ports['api_bind']}",
-              "--hil-bind", f"127.0.0.1:{ports['hil']}", "--data-dir", str(data_dir), *extra)
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return processes.start_autopilot(instance, ports, data_dir, lockstep=lockstep, speedup=speedup,
+                                     args=extra, cwd=ROOT)
 
 
 def start_sim(ports: dict, instance: int, lockstep: bool, speedup: float,
               extra: tuple[str, ...] = ()) -> subprocess.Popen:
-    clock = ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
-    cmd = _py("sim_bridge.sim_process", "--instance", str(instance), *clock,
-              "--autopilot", f"127.0.0.1:{ports['hil']}", *extra)
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def stop(proc: subprocess.Popen, timeout: float = 5.0) -> tuple[int, str]:
-    """SIGTERM, wait; kill if it does not end. Returns (exit code, stderr)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        _, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        _, err = proc.communicate(timeout=5)
-        return -9, err
-    return proc.returncode, err
+    return processes.start_sim(instance, ports, lockstep=lockstep, speedup=speedup, args=extra, cwd=ROOT)
 
 
 @contextlib.contextmanager
@@ -176,8 +151,9 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
     p = dict(zip(("gcs", "gcs_bind", "api", "api_bind", "hil"), free_ports(5)))
     data_dir = tmp_path / f"ap{instance}"
     conn = connect(f"udpin:127.0.0.1:{p['gcs']}", key=key)
-    ap = start_autopilot(data_dir, p, instance, lockstep, speedup, ap_args)
-    sim = start_sim(p, instance, lockstep, speedup, sim_args) if with_sim else None
+    v = start_vehicle(instance, data_dir=data_dir, lockstep=lockstep, speedup=speedup, port_map=p,
+                      autopilot_args=ap_args, sim_args=sim_args, with_sim=with_sim, cwd=ROOT)
+    ap, sim = v.autopilot, v.sim
     s = Sitl(ap, sim, conn, 1 + instance, p, data_dir)
     try:
         if s.recv("HEARTBEAT", timeout=20.0) is None:
@@ -187,9 +163,8 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
             raise RuntimeError("the autopilot reports no state from the plant")
         yield s
     finally:
-        for name, proc in (("sim", sim), ("autopilot", ap)):
-            if proc is not None:
-                s.logs[name] = stop(proc)
+        v.stop()
+        s.logs.update(v.logs)
         conn.close()
 
 

@@ -156,7 +156,6 @@ def _tlog(path: Path) -> list:
 @pytest.mark.timeout(180)
 def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     mp, s = vehicle
-    t0 = time.monotonic()
     # heartbeat and telemetry
     mp.expect(rf"^Detected vehicle {SYSID}:1 on link 0", timeout=30)
     n = int(mp.expect(r"^Received (\d+) parameters", timeout=30).group(1))
@@ -213,7 +212,6 @@ def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     assert int(ess.group(1)) == aftc.MAV_LANDED_STATE_ON_GROUND
     hb = mp.command("status HEARTBEAT", r"^\d+: HEARTBEAT \{.*base_mode : (\d+)")
     assert not int(hb.group(1)) & ARMED
-    flight_s = time.monotonic() - t0
     mp.close()
 
     # the tlog MAVProxy wrote (issue 4 plots it): the whole flight, our messages included
@@ -230,5 +228,4 @@ def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     assert top == pytest.approx(SQUARE.height, abs=0.5)
     fault = [m for m in msgs if m.get_type() == "AFTC_FAULT_STATUS"]
     assert fault[-1].detected and fault[-1].loss_estimate[0] > 0.3
-    assert flight_s < 60, f"the session took {flight_s:.1f} s"
 

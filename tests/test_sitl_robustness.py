@@ -559,3 +559,90 @@ def test_default_ports_of_instance_1(tmp_path):
         return                                     # a port was taken meanwhile by someone else
     assert seen == {"HEARTBEAT", "LOCAL_POSITION_NED"}, errs     # the plant found 4561 by itself
     assert (ap.returncode, sim.returncode) == (0, 0), errs
+
+
+# ---- 4. bad command lines -----------------------------------------------------------------
+
+def _bad_argument_cases(tmp_path: Path, busy: str) -> dict[str, list[str]]:
+    gains = tmp_path / "gains"
+    gains.mkdir(exist_ok=True)
+    (gains / "dir.json").mkdir(exist_ok=True)                     # exists, cannot be read
+    (gains / "broken.json").write_text("{not json")
+    (gains / "shape.json").write_text("123")                       # JSON, not an object
+    (gains / "fields.json").write_text('{"c": [1, 2, 3, 4]}')      # an object, gains missing
+    free = [f"127.0.0.1:{p}" for p in free_ports(2)]
+    return {
+        "instance negative": ["--instance", "-1"],
+        "instance not a number": ["--instance", "abc"],
+        "instance too big": ["--instance", "100"],
+        "speedup 0": ["--speedup", "0"],
+        "speedup nan": ["--speedup", "nan"],
+        "lockstep and speedup": ["--lockstep", "--speedup", "2"],
+        "gcs nonsense": ["--gcs", "nonsense"],
+        "gcs port too big": ["--gcs", "127.0.0.1:70000"],
+        "unknown parameter": ["--param", "UNKNOWN=1"],
+        "parameter nan": ["--param", "SMC_R_K=nan"],
+        "parameter out of range": ["--param", "SMC_R_K=1e9"],
+        "parameter without value": ["--param", "SMC_R_K"],
+        "home latitude 100": ["--home", "100,0,0"],
+        "home not numbers": ["--home", "north,east,up"],
+        "gains: a directory": ["--gains", str(gains / "dir.json")],
+        "gains: broken JSON": ["--gains", str(gains / "broken.json")],
+        "gains: not an object": ["--gains", str(gains / "shape.json")],
+        "gains: fields missing": ["--gains", str(gains / "fields.json")],
+        "gains: no such file": ["--gains", str(gains / "missing.json")],
+        "gcs-bind in use": ["--gcs-bind", busy, "--api-bind", free[0], "--hil-bind", free[1]],
+        "hil-bind in use": ["--gcs-bind", free[0], "--api-bind", free[1], "--hil-bind", busy],
+        "unknown flag": ["--frobnicate"],
+    }
+
+
+def _one_line_exit_2(code, out: str, err: str) -> bool:
+    lines = err.splitlines()
+    return (code == 2 and len(lines) == 1 and lines[0].startswith("aftc-autopilot: ")
+            and "Traceback" not in err and not out)
+
+
+@pytest.fixture
+def busy_port():
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    yield f"127.0.0.1:{taken.getsockname()[1]}"
+    taken.close()
+
+
+def test_bad_autopilot_arguments_are_one_line_and_exit_2(tmp_path, busy_port, capsys):
+    """Each case through the CLI's main() (the shell's own code, with its stderr); a few of
+    them again as real processes below."""
+    from firmware_py.autopilot import main
+    wrong = {}
+    for name, args in _bad_argument_cases(tmp_path, busy_port).items():
+        try:
+            code = main([*args, "--data-dir", str(tmp_path / "d")])
+        except SystemExit as exit_:
+            code = exit_.code
+        out, err = capsys.readouterr()
+        if not _one_line_exit_2(code, out, err):
+            wrong[name] = (code, out, err)
+        elif name.endswith("in use"):               # the address and the reason, on that one line
+            assert busy_port in err and "in use" in err, err
+    assert not wrong, wrong
+
+
+def test_bad_autopilot_arguments_as_processes(tmp_path, busy_port):
+    cases = _bad_argument_cases(tmp_path, busy_port)
+    chosen = ("speedup 0", "parameter nan", "gains: not an object", "gcs-bind in use")
+    procs = {name: subprocess.Popen([sys.executable, "-m", "firmware_py.autopilot", *cases[name],
+                                     "--data-dir", str(tmp_path / "d")],
+                                    cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for name in chosen}
+    wrong = {}
+    for name, proc in procs.items():
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        if not _one_line_exit_2(proc.returncode, out, err):
+            wrong[name] = (proc.returncode, out, err[-500:])
+    assert not wrong, wrong

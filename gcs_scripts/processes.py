@@ -1,0 +1,105 @@
+"""Start and stop the SITL processes (aftc-sim, aftc-autopilot) for one or more vehicles.
+
+One place that knows the command lines, used by `aftc sitl` and by the tests. Every
+process is stopped on the way out (SIGTERM, then SIGKILL after a grace period), so
+an error or a Ctrl-C never leaves strays behind.
+"""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from firmware_py.mavlink import ports
+
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class VehicleProcesses:
+    instance: int
+    autopilot: subprocess.Popen
+    sim: subprocess.Popen | None
+    ports: dict
+    data_dir: Path
+    logs: dict = field(default_factory=dict)      # name -> (exit code, stderr)
+
+    @property
+    def sysid(self) -> int:
+        return ports.sysid_of(self.instance)
+
+    def alive(self) -> bool:
+        return self.autopilot.poll() is None and (self.sim is None or self.sim.poll() is None)
+
+    def stop(self) -> None:
+        for name, proc in (("sim", self.sim), ("autopilot", self.autopilot)):
+            if proc is not None and name not in self.logs:
+                self.logs[name] = stop_process(proc)
+
+
+def default_ports(instance: int) -> dict:
+    """PX4-style ports of an instance (the GCS port is shared by all)."""
+    return {"gcs": ports.GCS_PORT, "gcs_bind": ports.LOCAL_GCS_PORT + instance,
+            "api": ports.API_PORT + instance, "api_bind": ports.LOCAL_API_PORT + instance,
+            "hil": ports.HIL_PORT + instance}
+
+
+def _clock(lockstep: bool, speedup: float) -> list[str]:
+    return ["--lockstep"] if lockstep else ["--speedup", repr(float(speedup))]
+
+
+def start_autopilot(instance: int, port_map: dict, data_dir: Path, *, lockstep: bool = True,
+                    speedup: float = 1.0, args=(), cwd: Path | None = None) -> subprocess.Popen:
+    p = port_map
+    return subprocess.Popen(
+        [sys.executable, "-m", "firmware_py.autopilot", "--instance", str(instance),
+         *_clock(lockstep, speedup),
+         "--gcs", f"127.0.0.1:{p['gcs']}", "--gcs-bind", f"127.0.0.1:{p['gcs_bind']}",
+         "--api", f"127.0.0.1:{p['api']}", "--api-bind", f"127.0.0.1:{p['api_bind']}",
+         "--hil-bind", f"127.0.0.1:{p['hil']}", "--data-dir", str(data_dir), *args],
+        cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def start_sim(instance: int, port_map: dict, *, lockstep: bool = True, speedup: float = 1.0,
+              args=(), cwd: Path | None = None) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge.sim_process", "--instance", str(instance),
+         *_clock(lockstep, speedup), "--autopilot", f"127.0.0.1:{port_map['hil']}", *args],
+        cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def start_vehicle(instance: int, *, data_dir: Path, lockstep: bool = True, speedup: float = 1.0,
+                  port_map: dict | None = None, autopilot_args=(), sim_args=(), with_sim: bool = True,
+                  cwd: Path | None = None) -> VehicleProcesses:
+    p = port_map or default_ports(instance)
+    ap = start_autopilot(instance, p, data_dir, lockstep=lockstep, speedup=speedup,
+                         args=autopilot_args, cwd=cwd)
+    sim = start_sim(instance, p, lockstep=lockstep, speedup=speedup, args=sim_args,
+                    cwd=cwd) if with_sim else None
+    return VehicleProcesses(instance, ap, sim, p, data_dir)
+
+
+def stop_process(proc: subprocess.Popen, grace_s: float = STOP_GRACE_S) -> tuple[int, str]:
+    """SIGTERM, wait; SIGKILL if it does not end. (exit code, stderr text)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate(timeout=5)
+        return -9, err or ""
+    return proc.returncode, err or ""
+
+
+def early_failure(v: VehicleProcesses) -> str | None:
+    """Why a vehicle's process died (first line of its stderr), or None if both run."""
+    for name, proc in (("autopilot", v.autopilot), ("sim", v.sim)):
+        if proc is not None and proc.poll() is not None:
+            _, err = v.logs.get(name) or stop_process(proc)
+            v.logs[name] = (proc.returncode, err)
+            line = next((ln for ln in err.splitlines() if ln.strip()), "no message")
+            return f"aftc-{'autopilot' if name == 'autopilot' else 'sim'} (instance {v.instance}) exited: {line}"
+    return None
