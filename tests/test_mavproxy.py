@@ -11,6 +11,7 @@ the command line):
     param show SMC_R_K
     param set MIS_SPEED 1.2
     param fetch MIS_SPEED
+    param set MIS_STEPS 1       # the square flown as the paper's steps
     wp load square.txt          # QGC WPL 110, item 0 is the mission's first item
     wp list
     long MISSION_START          # not `mode AUTO`: for MAV_AUTOPILOT_GENERIC MAVProxy uses ArduCopter's numbers
@@ -91,7 +92,7 @@ def vehicle(tmp_path):
     mp = None
     try:
         mp = start_mavproxy(f"udpin:127.0.0.1:{ports['gcs']}", SYSID, tmp_path / "mavproxy")
-        ap = start_autopilot(tmp_path / "ap", ports, 0, True, 1.0, ("--param", "MIS_STEPS=1"))
+        ap = start_autopilot(tmp_path / "ap", ports, 0, True, 1.0)
         procs.append(ap)
         sim = start_sim(ports, 0, True, 1.0)
         procs.append(sim)
@@ -169,12 +170,13 @@ def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     # parameters: show, set, read back by MAVProxy and by pymavlink on the other link
     k = mp.command("param show SMC_R_K", r"^SMC_R_K\s+(\S+)")
     assert float(k.group(1)) == pytest.approx(_read_param(s, "SMC_R_K"))
-    mp.send("param set MIS_SPEED 1.2")          # silent when the vehicle echoes the value
-    deadline = time.monotonic() + 10
-    while (v := _read_param(s, "MIS_SPEED")) != pytest.approx(1.2) and time.monotonic() < deadline:
-        pass
-    assert v == pytest.approx(1.2)
-    assert float(mp.command("param fetch MIS_SPEED", r"^MIS_SPEED = (\S+)").group(1)) == pytest.approx(1.2)
+    for name, value in (("MIS_SPEED", 1.2), ("MIS_STEPS", 1)):     # a float, an int32 (C-cast)
+        mp.send(f"param set {name} {value}")    # silent when the vehicle echoes the value
+        deadline = time.monotonic() + 10
+        while (v := _read_param(s, name)) != pytest.approx(value) and time.monotonic() < deadline:
+            pass
+        assert v == pytest.approx(value), name
+        assert float(mp.command(f"param fetch {name}", rf"^{name} = (\S+)").group(1)) == pytest.approx(value)
 
     # the mission: wp load uploads the file's items as they are, item 0 included
     items = square_mission(square=SQUARE, land=True)

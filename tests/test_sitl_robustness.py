@@ -39,14 +39,13 @@ SENSORS = (aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO | aftc.MAV_SYS_STATUS_SENSOR_3D_AC
            | aftc.MAV_SYS_STATUS_SENSOR_GPS)
 HELIX_START = ("--start", "20,10,0,0")       # the helix's first point, on the ground (paper frame)
 HELIX_CENTRE_NED, HELIX_RADIUS = (10.0, 10.0), 10.0
+HELIX_S = 300.0                              # the mission flown under bad input (the paper's is 100 s)
 
 
 # ---- bad datagrams -----------------------------------------------------------------------
 
-def _frame(msg, ids=GCS_IDS, seq: int = 0) -> bytes:
-    mav = aftc.MAVLink(None, srcSystem=ids[0], srcComponent=ids[1])
-    mav.seq = seq
-    return msg.pack(mav)
+def _frame(msg, ids=GCS_IDS) -> bytes:
+    return msg.pack(aftc.MAVLink(None, srcSystem=ids[0], srcComponent=ids[1]))
 
 
 def _command(target: tuple[int, int], command: int, *params: float):
@@ -322,8 +321,8 @@ def test_bad_datagrams_on_every_port_during_a_lockstep_flight(tmp_path):
                    "hil": (junk(rng, 10_000, hil_junk_templates(sysid)), (lo, p["hil"])),
                    "plant": (junk(rng, 10_000, plant_junk_templates(sysid)), (lo, plant_port))}
         s.heartbeat()
-        items = helix_mission()
-        assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
+        items = helix_mission(duration_s=HELIX_S)        # long enough to be flying it at the end
+        assert s.upload(items, timeout=30.0) == aftc.MAV_MISSION_ACCEPTED
         assert s.command(aftc.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
         assert s.command(ARM, 1) == ACCEPTED
         assert s.wait_sim_time(5.0, timeout=20.0) is not None
@@ -366,8 +365,14 @@ def test_bad_datagrams_on_every_port_during_a_lockstep_flight(tmp_path):
         assert req is not None and req.seq == 0
         out_of_sequence = items[2].to_message((sysid, 1))
         out_of_sequence.seq = 1
-        req = ask(s, lambda: s.conn.mav.send(out_of_sequence), "MISSION_REQUEST_INT")
-        assert req is not None and req.seq == 0                     # ignored, item 0 asked again
+        s.conn.mav.send(out_of_sequence)
+        answers = []               # re-requests of item 0 (at once, then on the protocol's timer)
+        t_end = time.monotonic() + 0.3
+        while (m := s.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], timeout=max(0.01, t_end - time.monotonic()))):
+            answers.append((m.get_type(), m.seq if m.get_type() == "MISSION_REQUEST_INT" else m.type))
+        requests = [seq for kind, seq in answers if kind == "MISSION_REQUEST_INT"]
+        assert requests and set(requests) == {0}, answers          # ignored: item 0 asked again
+        assert ("MISSION_ACK", aftc.MAV_MISSION_ACCEPTED) not in answers
         s.conn.mav.mission_ack_send(sysid, 1, aftc.MAV_MISSION_OPERATION_CANCELLED, mission)
         current = s.recv("MISSION_CURRENT", timeout=5.0, cond=lambda m: m.total == len(items))
         assert current is not None                                   # the helix is still the mission
@@ -378,8 +383,11 @@ def test_bad_datagrams_on_every_port_during_a_lockstep_flight(tmp_path):
         assert s.command(INJECT, 9, 0.5) == DENIED                  # answered by the plant
         assert s.command(INJECT, 1, NAN) == DENIED
         assert s.command(39999, 1, 2, 3) == UNSUPPORTED
+        now = s.sim_time()
         hb = s.recv("HEARTBEAT", timeout=5.0)
-        assert hb.base_mode & ARMED_FLAG and hb.custom_mode == modes.custom_mode_of("mission")
+        assert hb.base_mode & ARMED_FLAG
+        if now < HELIX_S - 10.0:                                   # no storm message changed the mode
+            assert hb.custom_mode == modes.custom_mode_of("mission")
 
         # MISSION_COUNT 0 is a valid clear: the vehicle leaves the mission and holds where it is
         ack = ask(s, lambda: s.conn.mav.mission_count_send(sysid, 1, 0, mission), "MISSION_ACK")
@@ -483,9 +491,12 @@ def test_two_instances_fly_at_once_without_crosstalk(tmp_path):
         # instance 1's plant loses 40 % of motor 2: detected and isolated there only
         det = b.recv("AFTC_FAULT_STATUS", timeout=40.0, cond=lambda m: m.detected and m.isolated_mask & 0b0010)
         assert det is not None
-        assert det.isolated_mask == 0b0010 and det.detection_time >= fault_at
-        assert 0.25 < det.loss_estimate[1] < 0.6 and max(det.loss_estimate[j] for j in (0, 2, 3)) < 0.1
-        truth = b.recv("AFTC_PLANT_TRUTH", timeout=10.0)
+        assert det.isolated_mask == 0b0010 and fault_at <= det.detection_time < fault_at + 2.0
+        later = b.recv("AFTC_FAULT_STATUS", timeout=20.0,
+                       cond=lambda m: m.time_usec * 1e-6 > det.detection_time + 3.0)
+        assert later is not None and later.detected and later.isolated_mask == 0b0010
+        assert 0.3 < later.loss_estimate[1] < 0.5 and max(later.loss_estimate[j] for j in (0, 2, 3)) < 0.1
+        truth = b.recv("AFTC_PLANT_TRUTH", timeout=10.0, cond=lambda m: m.time_usec > det.time_usec)
         assert truth is not None and truth.effectiveness[1] == pytest.approx(0.6, abs=1e-6)
         t_b = det.time_usec * 1e-6
         assert a.wait_sim_time(t_b + 5.0, timeout=40.0) is not None
@@ -520,6 +531,8 @@ def test_default_ports_of_instance_1(tmp_path):
     sim_args = sim_process._parser().parse_args(["--instance", "1", "--lockstep"])
     assert sim_args.autopilot is None and sim_args.instance == 1     # main() sends to HIL_PORT + 1
     assert sim_process.HIL_PORT + sim_args.instance == 4561
+    from gcs_scripts.processes import default_ports          # what `aftc sitl` starts them with
+    assert default_ports(1) == {"gcs": 14550, "gcs_bind": 18571, "api": 14541, "api_bind": 14581, "hil": 4561}
 
     probes = []
     try:
@@ -527,8 +540,9 @@ def test_default_ports_of_instance_1(tmp_path):
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             probes.append(sock)
             sock.bind(("127.0.0.1", port))
-    except OSError:
-        return                                     # taken here: the computed defaults are the check
+    except OSError as err:
+        print(f"default ports: one is taken here ({err}), checked as computed only")
+        return
     finally:
         for sock in probes:
             sock.close()
@@ -556,9 +570,11 @@ def test_default_ports_of_instance_1(tmp_path):
         errs = [proc.communicate(timeout=10)[1] for proc in (sim, ap)]
         conn.close()
     if ap.returncode == 2 and "cannot bind" in errs[1]:
-        return                                     # a port was taken meanwhile by someone else
+        print(f"default ports: taken meanwhile ({errs[1].strip()}), checked as computed only")
+        return
     assert seen == {"HEARTBEAT", "LOCAL_POSITION_NED"}, errs     # the plant found 4561 by itself
     assert (ap.returncode, sim.returncode) == (0, 0), errs
+    print("default ports: flown on 18571 / 14581 / 4561, GCS on 14550")
 
 
 # ---- 4. bad command lines -----------------------------------------------------------------
@@ -646,3 +662,67 @@ def test_bad_autopilot_arguments_as_processes(tmp_path, busy_port):
         if not _one_line_exit_2(proc.returncode, out, err):
             wrong[name] = (proc.returncode, out, err[-500:])
     assert not wrong, wrong
+
+
+# ---- 5. failsafes -------------------------------------------------------------------------
+
+def test_plant_killed_in_flight_motors_off_failsafe(tmp_path):
+    with sitl(tmp_path, ap_args=("--param", "FS_PLANT_ACTION=motors_off")) as s:
+        s.heartbeat()
+        takeoff(s)
+        hb = s.recv("HEARTBEAT", timeout=5.0)
+        assert hb.base_mode & ARMED_FLAG and hb.system_status == aftc.MAV_STATE_ACTIVE
+        st = s.recv("SYS_STATUS", timeout=5.0)
+        assert st.onboard_control_sensors_health & SENSORS == SENSORS
+        s.sim.kill()                                   # SIGKILL: no goodbye, states just stop
+        t_kill = time.monotonic()
+        assert ends_within(s.sim, None, 5.0) < 5.0
+        lost = statustext(s, "Plant state lost", timeout=10.0)
+        assert lost is not None and lost.severity == aftc.MAV_SEVERITY_EMERGENCY
+        t_lost = time.monotonic() - t_kill
+        assert statustext(s, "Disarmed", timeout=5.0) is not None
+        hb = s.recv("HEARTBEAT", timeout=5.0, cond=lambda m: not m.base_mode & ARMED_FLAG)
+        assert hb is not None and hb.system_status == aftc.MAV_STATE_EMERGENCY
+        st = s.recv("SYS_STATUS", timeout=5.0, cond=lambda m: m.onboard_control_sensors_health & SENSORS == 0)
+        assert st is not None and st.onboard_control_sensors_present & SENSORS == SENSORS
+        # nothing hangs: the autopilot answers, refuses to arm without a plant, streams on
+        assert s.command(ARM, 1) == DENIED
+        assert param_value(s, "FS_PLANT_ACTION") == 0
+        assert s.recv("HEARTBEAT", timeout=5.0) is not None
+        assert s.autopilot.poll() is None
+    print(f"plant state lost reported {t_lost:.2f} s after the kill")
+    assert 0.4 < t_lost < 5.0                          # FS_PLANT_TIMEOUT 0.5 s of wall time
+    assert s.logs["sim"][0] == -signal.SIGKILL
+    assert_summary(s.logs["autopilot"], "aftc-autopilot")
+
+
+def test_gcs_heartbeat_lost_in_flight_lands(tmp_path):
+    land, hold = modes.custom_mode_of("land"), modes.custom_mode_of("hold")
+    with sitl(tmp_path, ap_args=("--param", "FS_GCS_TIMEOUT=1", "--param", "FS_GCS_ACTION=2")) as s:
+        s.heartbeat()
+        takeoff(s)
+        # heartbeats at 5 Hz for 3 s of wall time: the link is up, the vehicle holds
+        t_end = time.monotonic() + 3.0
+        texts = []
+        while time.monotonic() < t_end:
+            s.heartbeat()
+            t_last_heartbeat = time.monotonic()
+            m = s.recv(["STATUSTEXT", "HEARTBEAT"], timeout=0.2)
+            if m is not None and m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+        assert not [t for t in texts if t.startswith("GCS link lost")], texts
+        hb = s.recv("HEARTBEAT", timeout=5.0)
+        assert hb.custom_mode == hold and hb.base_mode & ARMED_FLAG
+        t_up = s.sim_time()
+        # then silence
+        lost = statustext(s, "GCS link lost: land", timeout=10.0)
+        assert lost is not None
+        t_lost = time.monotonic() - t_last_heartbeat
+        hb = s.recv("HEARTBEAT", timeout=5.0, cond=lambda m: m.custom_mode == land)
+        assert hb is not None
+        lp = s.recv("LOCAL_POSITION_NED", timeout=10.0, cond=lambda m: -m.z < 0.5)   # coming down
+        assert lp is not None and lp.time_boot_ms * 1e-3 > t_up
+        assert statustext(s, "Landing detected, disarmed", timeout=20.0) is not None
+    print(f"GCS link loss reported {t_lost:.2f} s after the last heartbeat")
+    assert 0.8 < t_lost < 5.0                          # FS_GCS_TIMEOUT 1 s of wall time
+    assert_summary(s.logs["autopilot"], "aftc-autopilot")

@@ -1,0 +1,197 @@
+"""`aftc sitl`: start the plant and the autopilot, fly a mission with faults, report.
+
+    aftc sitl --mission helix --fault 1:0.55@40 --lockstep --out out/sitl
+    aftc sitl --mission square --instances 3 --fault 0=1:0.55@40 --fault 1=2:0.3@30 ...
+    aftc sitl --speedup 1 --no-script          # the two processes, for QGroundControl / MAVProxy
+
+Writes, per vehicle, DIR/vehicleN/: flight.tlog (mavlogdump.py and MAVExplorer read it),
+summary.json (the keys of `aftc simulate`), the figures, processes.log; and DIR/report.md.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import time
+from pathlib import Path
+
+from firmware_py.files import write_atomic
+from firmware_py.mavlink import ports
+
+
+def _fault_arg(text: str):
+    from sim_bridge.faults import MotorFault
+    instance, sep, spec = text.partition("=")
+    try:
+        f = MotorFault.parse(spec if sep else text)
+        return (int(instance) if sep else None, f)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sitl", help="fly a scenario across the three processes",
+                       description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--mission", default="helix", metavar="helix|square|FILE",
+                   help="the paper's helix or square, or a WPL / .plan file (default helix)")
+    p.add_argument("--fault", type=_fault_arg, action="append", default=[], metavar="[I=]M:L@T",
+                   help="plant fault, e.g. 1:0.55@40 (all vehicles) or 1=2:0.3@30 (instance 1 only)")
+    p.add_argument("--reconfig", choices=["none", "addition", "scaling"], default="addition")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="as fast as the CPUs allow (default)")
+    clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time times X")
+    p.add_argument("--instances", type=int, default=1, help="vehicles at once (default 1)")
+    p.add_argument("--first-instance", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="autopilot parameter for every vehicle (docs/parameters.md); repeatable")
+    p.add_argument("--max-time", type=float, default=600.0, metavar="S",
+                   help="stop after this much simulated time (default 600)")
+    p.add_argument("--out", default="out/sitl", metavar="DIR")
+    p.add_argument("--no-script", action="store_true",
+                   help="start the processes and wait (Ctrl-C ends), for a GCS to fly them")
+    p.set_defaults(func=run)
+
+
+def _mission(name: str):
+    from gcs_scripts import missions
+    if name == "helix":
+        return missions.helix_mission(), (20.0, 10.0, 0.0, 0.0), (("MIS_STEPS", 0),)
+    if name == "square":
+        return missions.square_mission(), None, (("MIS_STEPS", 1),)
+    from gcs_scripts.mission_files import MissionFileError, read_mission
+    try:
+        return read_mission(Path(name)), None, ()
+    except (OSError, MissionFileError) as err:
+        from gcs_scripts.cli import UserError
+        raise UserError(str(err)) from None
+
+
+def run(args) -> int:
+    from gcs_scripts.cli import UserError
+    from gcs_scripts.sitl_run import Scenario, run_scenario
+
+    if not 1 <= args.instances <= 16:
+        raise UserError("--instances must be within 1..16")
+    if not 0 <= args.first_instance <= ports.MAX_INSTANCE - args.instances:
+        raise UserError("--first-instance out of range")
+    lockstep = args.speedup is None
+    speedup = 1.0 if lockstep else args.speedup
+    if not (math.isfinite(speedup) and 0.01 <= speedup <= 100):
+        raise UserError("--speedup must be within [0.01, 100]")
+    if not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise UserError("--max-time must be > 0")
+    for f in args.fault:
+        if f[0] is not None and not 0 <= f[0] < args.instances:
+            raise UserError(f"--fault {f[0]}=...: there are instances 0..{args.instances - 1}")
+    params = []
+    for text in args.param:
+        name, sep, value = text.partition("=")
+        if not sep:
+            raise UserError(f"--param {text!r}: expected NAME=VALUE")
+        params.append((name.strip(), value.strip()))
+    params.append(("RECONF_MODE", args.reconfig))
+    out = Path(args.out)
+    if args.no_script:
+        return _interactive(args, lockstep, speedup, params, out)
+    items, start, mission_params = _mission(args.mission)
+    faults = tuple(tuple(f for i, f in args.fault if i is None or i == k) for k in range(args.instances))
+    sc = Scenario(mission=items, mission_name=args.mission, start=start, faults=faults,
+                  params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,
+                  instances=args.instances, first_instance=args.first_instance, max_sim_s=args.max_time)
+    t0 = time.monotonic()
+    results = run_scenario(sc, out)
+    report = write_outputs(sc, results, out, time.monotonic() - t0)
+    for r in results:
+        status = "ok" if r.ok else "FAILED"
+        print(f"vehicle {ports.sysid_of(r.instance)}: {status} ({r.reason}), "
+              f"{r.sim_time_s:.1f} s simulated in {r.wall_s:.1f} s")
+    print(f"report: {report}")
+    return 0 if all(r.ok for r in results) else 1
+
+
+def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
+    """summary.json and figures per vehicle from its log alone, and the report."""
+    from gcs_scripts import figures
+    from gcs_scripts.log_series import series_from_tlog, summary_from_tlog
+    from gcs_scripts.metrics import clean_json
+
+    lines = [f"# SITL run: {sc.mission_name}", "",
+             f"{'lockstep' if sc.lockstep else f'real time x{sc.speedup:g}'}, {sc.instances} vehicle(s), "
+             f"{wall_s:.1f} s wall in all.", ""]
+    for r in results:
+        sysid = ports.sysid_of(r.instance)
+        vdir = out / f"vehicle{sysid}"
+        faults = sc.faults[r.instance - sc.first_instance] if sc.faults else ()
+        lines.append(f"## Vehicle {sysid}: {'completed' if r.ok else 'FAILED'} ({r.reason})")
+        lines.append("")
+        lines.append(f"Faults: {', '.join(str(f) for f in faults) or 'none'}. Log: `{vdir.name}/flight.tlog`.")
+        if r.tlog is None or not r.tlog.exists() or r.tlog.stat().st_size == 0:
+            lines += ["", "No telemetry recorded.", ""]
+            continue
+        try:
+            summary = summary_from_tlog(r.tlog, sysid=sysid)
+            series = series_from_tlog(r.tlog, sysid=sysid)
+            pngs = figures.plot_flight(series, vdir, "flight")
+        except ValueError as err:
+            lines += ["", f"Log could not be analysed: {err}", ""]
+            continue
+        write_atomic(vdir / "summary.json", json.dumps(clean_json(summary), indent=1) + "\n")
+        tr, fe = summary.get("tracking", {}), summary.get("fault_estimate", {})
+        lines += ["", "| figure | value |", "|---|---|"]
+        for label, value in (("simulated time (s)", summary.get("sim_time_s")),
+                             ("RMS position error before the fault (m)", tr.get("rms_pos_err_before_fault_m")),
+                             ("RMS position error after the fault (m)", tr.get("rms_pos_err_after_fault_m")),
+                             ("fault detected at (s)", fe.get("detected_at_s")),
+                             ("isolated motor", fe.get("isolated_motor")),
+                             ("estimated loss at the end", fe.get("final_loss"))):
+            lines.append(f"| {label} | {_fmt(value)} |")
+        lines += [""] + [f"![{p.stem}]({vdir.name}/{p.name})" for p in pngs] + [""]
+        if r.texts:
+            lines += ["Messages:", ""] + [f"- {t:.2f} s: {text}" for t, text in r.texts[:20]] + [""]
+    report = out / "report.md"
+    write_atomic(report, "\n".join(lines) + "\n")
+    return report
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return ", ".join(_fmt(x) for x in v)
+    return str(v)
+
+
+def _interactive(args, lockstep: bool, speedup: float, params, out: Path) -> int:
+    from gcs_scripts.processes import default_ports, early_failure, start_vehicle
+
+    faults = [(i, f) for i, f in args.fault]
+    vehicles = []
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+    try:
+        for k in range(args.instances):
+            inst = args.first_instance + k
+            sim_args = [a for i, f in faults if i is None or i == k for a in ("--fault", str(f))]
+            ap_args = [a for name, value in params for a in ("--param", f"{name}={value}")]
+            vehicles.append(start_vehicle(inst, data_dir=out / f"vehicle{ports.sysid_of(inst)}" / "autopilot-data",
+                                          lockstep=lockstep, speedup=speedup, port_map=default_ports(inst),
+                                          autopilot_args=ap_args, sim_args=sim_args))
+        print(f"{len(vehicles)} vehicle(s) up, {'lockstep' if lockstep else f'real time x{speedup:g}'}; "
+              f"ground stations: UDP 127.0.0.1:{ports.GCS_PORT} (sysids "
+              f"{', '.join(str(v.sysid) for v in vehicles)}). Ctrl-C stops.", flush=True)
+        while not stop:
+            for v in vehicles:
+                if (why := early_failure(v)) is not None:
+                    print(why)
+                    return 1
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for v in vehicles:
+            v.stop()
+    return 0
