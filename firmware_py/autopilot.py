@@ -306,10 +306,16 @@ class Shell:
         return "aftc-autopilot: " + ", ".join(parts)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt      # SIGTERM before the event loop's handler is in place
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s")
+    signal.signal(signal.SIGTERM, _interrupt)
+    shell = None
     try:
+        args = parse_args(argv)
+        logging.basicConfig(level=args.log_level, format="%(name)s: %(message)s")
         shell = Shell(args)
         asyncio.run(shell.run())
     except UserError as err:
@@ -317,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         pass
-    print(shell.summary(), file=sys.stderr)
+    print(shell.summary() if shell is not None else "aftc-autopilot: stopped before starting",
+          file=sys.stderr)
     return 0
 
 

@@ -10,8 +10,9 @@ Clocks:
 - link time: advances by max(vehicle time elapsed, wall time elapsed), so telemetry
   streams are paced in simulated time when a lockstep flight runs faster than real
   time (a log gets its 50 Hz per simulated second) and still flow while the plant's
-  clock stands still (disarmed on the ground). Protocol timeouts run on it too.
-- wall time: failsafes (a GCS sends heartbeats in wall time, whatever the speed).
+  clock stands still (disarmed on the ground).
+- wall time: protocol timeouts and failsafes (a ground station answers and sends
+  heartbeats in wall time, whatever the simulation's speed).
 
 Routing (a MAVLink router's rules): frames for the plant's component go to the HIL
 link untouched; what the plant sends other than its state (acks, STATUSTEXT,
@@ -166,12 +167,13 @@ class AutopilotNode:
             self.streams.request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)
             return
         if kind == "SET_MODE":
-            name = modes.mode_from_custom(msg.custom_mode)
+            custom = msg.base_mode & aftc.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            name = modes.mode_from_custom(msg.custom_mode) if custom else None
             reason = self.vehicle.set_mode(name) if name else "mode not supported"
             if reason:
                 self._text(aftc.MAV_SEVERITY_WARNING, f"SET_MODE: {reason}")
             return
-        now = self._link_now
+        now = wall
         self._reply_link = link
         self.params.receive(msg, now)
         self.mission.receive(msg, now)
@@ -299,7 +301,7 @@ class AutopilotNode:
             return
         self.commands.finish(pending.sender, msg.command,
                              Outcome(msg.result, progress=msg.progress, result_param2=msg.result_param2),
-                             self._link_now)
+                             self._wall_last)
         self._flush()
 
     def _plant_timeouts(self, wall: float) -> None:
@@ -309,7 +311,7 @@ class AutopilotNode:
             if p.tries >= PLANT_ACK_RETRIES or self.plant_addr is None:
                 del self._pending[command]
                 self.commands.finish(p.sender, command,
-                                     Outcome(aftc.MAV_RESULT_FAILED, "plant did not answer"), self._link_now)
+                                     Outcome(aftc.MAV_RESULT_FAILED, "plant did not answer"), wall)
                 continue
             p.tries += 1
             p.deadline = wall + PLANT_ACK_TIMEOUT_S
@@ -378,7 +380,7 @@ class AutopilotNode:
                     self._broadcast(msg)
 
     def _housekeeping(self, wall: float) -> None:
-        now = self._link_now
+        now = wall
         for proto in (self.params, self.mission):
             timer = proto.get_timer()
             if timer is not None and timer <= now:
@@ -453,7 +455,7 @@ class AutopilotNode:
         """Protocol output: to the link a request came from, else to every GCS link."""
         msgs = []
         for proto in (self.params, self.mission, self.commands):
-            msgs += proto.messages_to_send(self._link_now)
+            msgs += proto.messages_to_send(self._wall_last)
         msgs += self._post_ack
         self._post_ack = []
         if not msgs:
@@ -471,12 +473,12 @@ class AutopilotNode:
         return out
 
     def get_timer(self, wall: float) -> float:
-        """Next wall-clock deadline (link-clock timers are never later in wall time)."""
+        """Next wall-clock deadline (protocol timers are wall time; link time never runs slower)."""
         deadline = wall + SERVICE_PERIOD_S
         for proto in (self.params, self.mission):
             t = proto.get_timer()
             if t is not None:
-                deadline = min(deadline, wall + max(0.0, t - self._link_now))
+                deadline = min(deadline, t)
         nxt = self.streams.next_deadline()
         if nxt is not None:
             deadline = min(deadline, wall + max(0.0, nxt - self._link_now))

@@ -75,7 +75,8 @@ def _link_options(p: argparse.ArgumentParser) -> None:
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add `mission` and its actions to the `aftc` sub-command parsers; sets func=run."""
     p = subparsers.add_parser("mission", help="upload, download or clear a vehicle's mission",
-                              description=__doc__.splitlines()[0].split(": ", 1)[1])
+                              description="Missions to and from a vehicle over MAVLink: the paper's helix "
+                                          "and square, QGC WPL 110 and QGroundControl .plan files.")
     sub = p.add_subparsers(dest="mission_command", required=True, metavar="ACTION")
 
     up = sub.add_parser("upload", help="upload the paper's helix or square, or a mission file",

@@ -60,9 +60,9 @@ def _mission(name: str):
         return missions.helix_mission(), (20.0, 10.0, 0.0, 0.0), (("MIS_STEPS", 0),)
     if name == "square":
         return missions.square_mission(), None, (("MIS_STEPS", 1),)
-    from gcs_scripts.mission_files import MissionFileError, read_mission
+    from gcs_scripts.mission_files import MissionFileError, read_items
     try:
-        return read_mission(Path(name)), None, ()
+        return read_items(Path(name)), None, ()
     except (OSError, MissionFileError) as err:
         from gcs_scripts.cli import UserError
         raise UserError(str(err)) from None
@@ -113,8 +113,8 @@ def run(args) -> int:
 
 def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
     """summary.json and figures per vehicle from its log alone, and the report."""
-    from gcs_scripts import figures
-    from gcs_scripts.log_series import series_from_tlog, summary_from_tlog
+    from gcs_scripts.cmd_plot import plot_log_flight
+    from gcs_scripts.log_series import flight_summary, read_flight
     from gcs_scripts.metrics import clean_json
 
     lines = [f"# SITL run: {sc.mission_name}", "",
@@ -131,9 +131,9 @@ def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
             lines += ["", "No telemetry recorded.", ""]
             continue
         try:
-            summary = summary_from_tlog(r.tlog, sysid=sysid)
-            series = series_from_tlog(r.tlog, sysid=sysid)
-            pngs = figures.plot_flight(series, vdir, "flight")
+            flight = read_flight(r.tlog, sysid=sysid)
+            summary = flight_summary(flight)
+            pngs = plot_log_flight(flight, vdir, "flight")
         except ValueError as err:
             lines += ["", f"Log could not be analysed: {err}", ""]
             continue

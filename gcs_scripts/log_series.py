@@ -59,7 +59,6 @@ _MAV_STATE_EMERGENCY = 6
 _PLANT_CRASHED = 2
 _DETECTED_TEXT = re.compile(r"Motor (\d) loss (\d+|\?)% detected")
 _EFF_DROP = 1e-4                            # float32 truth is exact; this only ignores noise
-_RESYNC_GAP_S = 1.0
 CLOCK_TOL_S = 0.05             # median difference below which plant and vehicle share one clock
 
 
@@ -87,10 +86,6 @@ class LogFlight:
     wall_time_s: float                  # wall time the log took over the same messages
     texts: list = field(default_factory=list)     # [(vehicle time s, severity, text), ...]
     counts: dict = field(default_factory=dict)    # message type -> messages of this vehicle
-
-    @property
-    def has(self):
-        return self.sources.__contains__
 
 
 def series_from_tlog(path, sysid: int | None = None, **kw) -> FlightSeries:
@@ -233,8 +228,8 @@ def _collect(msgs, sysid: int, compid: int | None):
             t = None
         else:
             t = None
-        if t is not None and not (t < t_last - _RESYNC_GAP_S):
-            t_last = t if math.isnan(t_last) else max(t, t_last)
+        if t is not None and not t <= t_last:     # NaN before the first
+            t_last = t
     if servo_t:
         s = st["SERVO_OUTPUT_RAW"]
         for t_us, row, w in zip(_unwrap_u32_us(servo_t), servo_rows, servo_wall):
@@ -262,6 +257,11 @@ def _plant_times_on_vehicle_clock(vehicle: _Stream, truth: _Stream) -> np.ndarra
     if np.median(np.abs(tt[inside] - on_vehicle[inside])) <= CLOCK_TOL_S:
         return None
     return on_vehicle
+
+
+def _f32(v: float) -> float:
+    """A float32 field as the decimal it was meant to be (0.4, not 0.39999998), for reports."""
+    return float(str(np.float32(v)))
 
 
 def _interp(t: np.ndarray, ts: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -398,9 +398,9 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
         det = np.nonzero(a[:, 6] > 0)[0]
         if det.size:
             dt_field = a[det[0], 5]
-            detected_at = float(dt_field) if math.isfinite(dt_field) else float(a[det[0], 0])
+            detected_at = _f32(dt_field) if math.isfinite(dt_field) else float(a[det[0], 0])
         isolated_mask = int(a[-1, 7])
-        final_loss = [float(v) for v in a[-1, 1:5]]
+        final_loss = [_f32(v) for v in a[-1, 1:5]]
         if isolated_mask:
             iso = [j for j in range(4) if isolated_mask >> j & 1]
             isolated_motor = 1 + max(iso, key=lambda j: final_loss[j])
@@ -410,7 +410,7 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
         if any(v is not None for v in floss):
             loss_est = np.column_stack([_hold(t, v[:, 0], v[:, 1])[:, 0] if v is not None
                                         else np.full(n, np.nan) for v in floss])
-            final_loss = [float(v[-1, 1]) if v is not None else math.nan for v in floss]
+            final_loss = [_f32(v[-1, 1]) if v is not None else math.nan for v in floss]
             sources["loss_est"] = "NAMED_VALUE_FLOAT"
         for tt, _, text in texts:
             m = _DETECTED_TEXT.search(text)
@@ -460,7 +460,7 @@ def _onsets(ts, eff, ftype, stuck) -> list:
     for j in range(4):
         prev_eff, prev_stuck = 1.0, False
         for k in range(len(ts)):
-            e, s = float(eff[k, j]), bool(stuck[k] >> j & 1)
+            e, s = _f32(eff[k, j]), bool(stuck[k] >> j & 1)
             if e < prev_eff - _EFF_DROP or (s and not prev_stuck):
                 kind = "stuck" if s else _KIND.get(int(ftype[k, j]), "loe")
                 out.append((float(ts[k]), j + 1, 1.0 if s else 1.0 - e, kind))

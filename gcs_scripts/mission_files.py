@@ -19,11 +19,11 @@ Choices:
   metres (degE7 and metres * 1e4 in MISSION_ITEM_INT); a command without a location, or
   MAV_FRAME_MISSION, carries the integers as they are. The same rule serves both formats.
 - **Latitude/longitude are written with 9 decimals, a quarter degE7 away from zero**
-  (2.5e-8 deg, 3 mm): MAVProxy, QGC and Mission Planner make MISSION_ITEM_INT with
-  int(deg * 1e7), which truncates (47.397742 -> 473977419); the offset survives truncation
-  and rounding (how we read), so every reader gets the exact degE7.
+  (2.5e-8 deg, 3 mm): MAVProxy makes MISSION_ITEM_INT with int(deg * 1e7), which
+  truncates (47.397742 -> 473977419); the offset survives truncation and rounding (how we
+  read), so a reader of either kind gets the exact degE7.
 - Params and z are written as the shortest decimal of their float32 (the wire's precision);
-  NaN is ``nan`` in WPL and ``null`` in a plan (what QGC writes for NaN yaw).
+  NaN is ``NaN`` in WPL and ``null`` in a plan (what QGC writes for NaN yaw).
 - ``.plan``: what QGC writes (fileType Plan, version 1, mission version 2, SimpleItems with
   params p1..p7, lat/lon in degrees, Altitude/AltitudeMode/AMSLAltAboveTerrain for located
   items, doJumpId = seq + 1, keys sorted). A plan carries no ``current`` flag: items read
@@ -64,7 +64,7 @@ _ALT_MODE = {
     aftc.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, aftc.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 1,
     aftc.MAV_FRAME_GLOBAL_TERRAIN_ALT: 4, aftc.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: 4,
 }
-_NO_HOME_COMMANDS = (0, aftc.MAV_CMD_NAV_WAYPOINT)
+_HOME_COMMANDS = (0, aftc.MAV_CMD_NAV_WAYPOINT)   # 0: Mission Planner's placeholder
 
 
 class MissionFileError(ValueError):
@@ -119,8 +119,8 @@ def _xy_text(value: int, kind: str) -> str:
 
 def _f32_text(v: float) -> str:
     """Shortest decimal that reads back as the same float32 ('nan', 'inf' as such)."""
-    if not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if not math.isfinite(v):    # NaN: what Python, Qt and .NET (Mission Planner) all parse
+        return "NaN" if math.isnan(v) else ("inf" if v > 0 else "-inf")
     with np.errstate(over="ignore"):
         return np.format_float_positional(np.float32(v), unique=True, trim="0")
 
@@ -176,14 +176,6 @@ def _float_field(text: str, name: str) -> float:
         raise ValueError(f"{name} {text!r} is not a number") from None
 
 
-def _looks_like_home(fields: list[str]) -> bool:
-    try:
-        return (int(float(fields[0])) == 0 and int(float(fields[2])) == aftc.MAV_FRAME_GLOBAL
-                and int(float(fields[3])) in _NO_HOME_COMMANDS)
-    except ValueError:
-        return False
-
-
 def parse_wpl(text: str, source: str = "<wpl>", *, home_item: bool | None = None) -> MissionFile:
     """QGC WPL 110 text -> items (and the home line's position); tabs or spaces between fields.
 
@@ -209,12 +201,12 @@ def parse_wpl(text: str, source: str = "<wpl>", *, home_item: bool | None = None
             row = _parse_row(fields, index)
         except ValueError as e:
             raise MissionFileError(f"{where}: {e}") from None
-        is_home = index == 0 and (home_item if home_item is not None else _looks_like_home(fields))
+        seq, frame, command, current, autocontinue, params, x, y, z = row
+        looks_like_home = frame == aftc.MAV_FRAME_GLOBAL and command in _HOME_COMMANDS
         index += 1
-        if is_home:
+        if seq == 0 and (looks_like_home if home_item is None else home_item):
             home = _home(row, where)
             continue
-        seq, frame, command, current, autocontinue, params, x, y, z = row
         try:
             kind = _xy_kind(frame, command)
             xi = _int_xy(x, kind, "X/LAT" if kind == "deg" else "X")

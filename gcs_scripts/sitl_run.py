@@ -87,11 +87,13 @@ def _fly_one(sc: Scenario, v: VehicleProcesses, out: Path, result: VehicleResult
                     state = None
             if state is None:
                 raise ScenarioError(f"vehicle {sysid}: no state heard within {HEARD_TIMEOUT_S:.0f} s")
-            stream_for_recording(conn, sysid)
             try:
-                upload(conn, sc.mission, sysid)
-            except Exception as err:                 # the client's own error, one line
-                raise ScenarioError(f"vehicle {sysid}: mission upload failed: {err}") from None
+                stream_for_recording(conn, sysid)
+            except RuntimeError as err:
+                raise ScenarioError(f"vehicle {sysid}: {err}") from None
+            outcome = upload(conn, sc.mission, sysid)
+            if not outcome.ok:
+                raise ScenarioError(f"vehicle {sysid}: mission upload failed: {outcome.reason}")
             faults = sc.faults[v.instance - sc.first_instance] if sc.faults else ()
             if sc.lockstep:
                 _inject(conn, target, faults, absolute=True)

@@ -168,7 +168,11 @@ def iter_records(path: str | os.PathLike[str]) -> Iterator[Record]:
     within 3 days of the last good one, mavlogfile's rule, so one bad record does not
     lose the rest. Frames are not checked here (CRCs need the dialect): see messages().
     """
-    data = Path(path).read_bytes()
+    for _, rec in _scan(Path(path).read_bytes()):
+        yield rec
+
+
+def _scan(data: bytes) -> Iterator[tuple[int, Record]]:
     i, n, last_t = 0, len(data), None
     while i + 8 < n:
         (stamp,) = TIMESTAMP.unpack_from(data, i)
@@ -180,7 +184,7 @@ def iter_records(path: str | os.PathLike[str]) -> Iterator[Record]:
             continue
         if i + 8 + length > n:
             return                            # truncated tail
-        yield Record(t, stamp & 3, data[i + 8:i + 8 + length])
+        yield i, Record(t, stamp & 3, data[i + 8:i + 8 + length])
         last_t = t
         i += 8 + length
 
@@ -205,20 +209,24 @@ def messages(path: str | os.PathLike[str], *, dialect=None, bad: list | None = N
         yield msg
 
 
-def is_tlog(path: str | os.PathLike[str], probe: int = 16) -> bool:
-    """True if the file starts with `probe` well-formed records (or is shorter and all of it is)."""
+def is_tlog(path: str | os.PathLike[str], probe: int = 64) -> bool:
+    """True if the file reads as a .tlog: a record at offset 0 and, of its first 64 KiB,
+    at least half in records (one corrupt record is allowed; random bytes essentially
+    never resynchronise, as a timestamp must fall within 3 days of the last)."""
     try:
-        data = Path(path).open("rb").read(64 * 1024)
+        with Path(path).open("rb") as f:
+            data = f.read(64 * 1024)
     except OSError:
         return False
-    i, count = 0, 0
-    while count < probe and i + 8 < len(data):
-        length = frame_length(data, i + 8)
-        if length is None:
-            return False
-        i += 8 + length
-        count += 1
-    return count > 0
+    found = []
+    for offset, rec in _scan(data):
+        found.append((offset, 8 + len(rec.frame)))
+        if len(found) >= probe:
+            break
+    if not found or found[0][0] != 0:
+        return False
+    end = found[-1][0] + found[-1][1]
+    return sum(size for _, size in found) >= 0.5 * end
 
 
 # ------------------------------------------------------------------------ recording
@@ -269,9 +277,9 @@ class Recorder:
         return count
 
     def close(self) -> None:
-        with_hooks = self.conn.message_hooks
-        if self._on_received in with_hooks:
-            with_hooks.remove(self._on_received)
+        hooks = self.conn.message_hooks
+        if self._on_received in hooks:
+            hooks.remove(self._on_received)
         if self._previous_send is not None:
             cb, a, kw = self._previous_send
             self.conn.mav.send_callback, self.conn.mav.send_callback_args = cb, a

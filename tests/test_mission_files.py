@@ -305,3 +305,25 @@ def test_square_with_other_parameters_round_trips():
     items = square_mission(square=Square(side=3.5, height=2.25, leg_s=7.0), land=True)
     assert_same_items(parse_plan(format_plan(items), "p").items, items)
     assert_same_items(parse_wpl(format_wpl(items), "w").items, items)
+
+
+def test_other_frames_and_commands_round_trip():
+    """Absolute altitude, a local frame (metres), negative and zero coordinates, a command
+    without a location, an unknown command in MAV_FRAME_MISSION, float32 extremes."""
+    F = aftc
+    items = (
+        MissionItem(0, F.MAV_FRAME_GLOBAL, F.MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0, 90.0, -899999999, -1799999999, 1234.5),
+        MissionItem(1, F.MAV_FRAME_LOCAL_NED, F.MAV_CMD_NAV_WAYPOINT, 0, 0, 1e-9, 3.4e38, -0.0, 1.0, 123456, -7, -5.25),
+        MissionItem(2, F.MAV_FRAME_GLOBAL_INT, F.MAV_CMD_NAV_LOITER_TIME, 0, 1, 5.0, 0.0, 2.0, math.nan, 0, 1, 10.0),
+        MissionItem(3, F.MAV_FRAME_GLOBAL_RELATIVE_ALT, F.MAV_CMD_DO_SET_SERVO, 0, 1, 5.0, 1500.0, 0.0, 0.0, 0, 0, 0.0),
+        MissionItem(4, F.MAV_FRAME_MISSION, 31000, 0, 1, 1.0, 2.0, 3.0, 4.0, -12, 2 ** 31 - 1, 7.0),
+        MissionItem(5, F.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, F.MAV_CMD_NAV_LAND, 0, 1, 0.0, 0.0, 0.0, math.nan, 1, -1, 0.0),
+    )
+    wpl = format_wpl(items)
+    assert "NaN" in wpl and "\t12.3456\t-0.0007\t" in wpl
+    assert_same_items(parse_wpl(wpl, "w").items, items)
+    plan = format_plan(items)
+    modes = [e.get("AltitudeMode") for e in json.loads(plan)["mission"]["items"]]
+    assert modes == [2, None, 2, None, None, 4]
+    no_current = [dataclasses.replace(it, current=0) for it in items]     # a plan has no such flag
+    assert_same_items(parse_plan(plan, "p").items, no_current)

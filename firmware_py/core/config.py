@@ -69,13 +69,21 @@ def load_gains(name_or_path: str) -> SmcGains:
                            if r.name.endswith(".json"))
             raise ValueError(f"unknown gains {name_or_path!r}: not a file, and not one of {names}")
         data = json.loads(res.read_text())
+    if not isinstance(data, dict):
+        raise ValueError("a gains file holds a JSON object {\"c\": [...], \"k\": [...], ...}")
     known = {f.name for f in fields(SmcGains)}
     extra = set(data) - known
     if extra:
         raise ValueError(f"gains file has unknown keys: {sorted(extra)}")
     data.setdefault("name", p.stem)
-    return SmcGains(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v)
-                       for k, v in data.items()})
+    missing = {"c", "k"} - set(data)
+    if missing:
+        raise ValueError(f"gains file lacks {sorted(missing)}")
+    try:
+        return SmcGains(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v)
+                           for k, v in data.items()})
+    except TypeError as err:                        # a number where a list belongs, ...
+        raise ValueError(f"gains file: {err}") from None
 
 
 @dataclass(frozen=True)

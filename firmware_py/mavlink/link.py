@@ -89,7 +89,13 @@ class Link:
             msgs = self.mav.parse_buffer(data) or []
         except Exception as err:                    # pymavlink raises on some garbage
             self._bad(f"parser: {type(err).__name__}")
-            self.mav.buf, self.mav.buf_index = bytearray(), 0
+            msgs = []
+        if self.mav.buf_len() > 0:
+            # A datagram holds whole frames: a partial one is garbage, not the start of the
+            # next datagram's frame (kept, it would spoil a good frame from anyone after it).
+            self._bad("truncated frame")
+        self._reset_parser()
+        if not msgs:
             return []
         good = []
         for m in msgs:
@@ -108,6 +114,10 @@ class Link:
             self.stats.received += len(good)
             self._learn(addr, now)
         return good
+
+    def _reset_parser(self) -> None:
+        self.mav.buf, self.mav.buf_index = bytearray(), 0
+        self.mav.expected_length = aftc.HEADER_LEN_V1 + 2
 
     def _bad(self, reason: str) -> None:
         self.stats.bad_frames += 1
