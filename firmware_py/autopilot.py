@@ -32,6 +32,9 @@ from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, pa
 
 log = logging.getLogger("aftc.autopilot")
 
+BATCH_S = 0.005          # lockstep: longest a ground-station frame waits for company (wall)
+BATCH_BYTES = 1400       # fits a loopback or Ethernet MTU
+
 
 class UserError(Exception):
     """A bad flag or file: one line on stderr, exit 2."""
@@ -160,6 +163,7 @@ class Shell:
         self.key = key
         self.overruns = 0
         self.periods = 0
+        self.hil_busy_s = 0.0           # time spent answering the plant (for the benchmark)
         self.lateness: list[float] = []
 
     def _save_params(self) -> None:
@@ -196,13 +200,43 @@ class Shell:
         self.node = node
         transports = {}
 
-        def flush():
+        # Ground-station frames are packed several to a datagram (as PX4 does; MAVLink
+        # parsers take any number of frames per datagram). In lockstep they wait up to
+        # BATCH_S of wall time: one datagram instead of one per frame spares a wake-up of
+        # the ground station per frame, a large part of a lockstep period's cost.
+        batches: dict = {}
+        batch_age = [loop.time()]
+
+        def send(link, data, dest):
+            try:
+                if link is hil:
+                    hil_sock.sendto(data, dest)
+                else:
+                    transports[link.name].sendto(data, dest)
+                link.stats.sent += 1
+            except OSError:
+                link.stats.send_errors += 1
+
+        def flush(force: bool = False):
             for link, frame, dest in node.datagrams_to_send():
-                try:
-                    transports[link.name].sendto(frame, dest)
-                    link.stats.sent += 1
-                except OSError:
-                    link.stats.send_errors += 1
+                if link is hil:
+                    send(link, frame, dest)
+                    continue
+                key = (link, dest)
+                buf = batches.get(key)
+                if buf is not None and len(buf) + len(frame) > BATCH_BYTES:
+                    send(link, bytes(buf), dest)
+                    buf = None
+                if buf is None:
+                    batches[key] = bytearray(frame)
+                else:
+                    buf += frame
+            now = loop.time()
+            if batches and (force or not self.lockstep or now - batch_age[0] >= BATCH_S):
+                for (link, dest), buf in batches.items():
+                    send(link, bytes(buf), dest)
+                batches.clear()
+                batch_age[0] = now
 
         def on_gcs(link):
             def handler(data, addr):
@@ -211,8 +245,10 @@ class Shell:
             return handler
 
         def handle_hil(data, addr):
+            t0 = time.perf_counter()
             node.receive_hil(data, addr, loop.time())
             flush()
+            self.hil_busy_s += time.perf_counter() - t0
 
         def on_hil(data, addr):
             handle_hil(data, addr)
@@ -245,7 +281,7 @@ class Shell:
             while True:
                 await asyncio.sleep(max(0.0, node.get_timer(loop.time()) - loop.time()))
                 node.service(loop.time())
-                flush()
+                flush(force=True)
 
         async def control():
             period = node.dt / self.speedup
@@ -288,7 +324,7 @@ class Shell:
         if node is None:
             return "aftc-autopilot: not started"
         parts = [f"periods {node.ticks}", f"states {node.stats['states']}",
-                 f"cpu {time.process_time():.2f} s"]
+                 f"cpu {time.process_time():.2f} s", f"hil busy {self.hil_busy_s:.2f} s"]
         if not self.lockstep and self.lateness:
             late = sorted(self.lateness)
             pct = lambda q: 1e3 * late[int(q * (len(late) - 1))]

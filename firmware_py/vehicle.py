@@ -407,7 +407,7 @@ class Vehicle:
         return "active" if self.armed else "standby"
 
     def snapshot(self) -> VehicleSnapshot:
-        d = self._diag[0]
+        d = self._diag[0].copy()           # one copy; the fields below are views of it
         iso = self.cstate.isolated[0]
         af = self.cfg.airframe
         n_items = len(self.items)
@@ -424,12 +424,12 @@ class Vehicle:
         detected = bool(self.cstate.fdi[0, 0] > 0.5)
         return VehicleSnapshot(
             time_s=self.t, x=None if self.x is None else self.x.copy(), ref=self._ref.copy(),
-            att_desired=d[D_ATT:D_ATT + 3].copy(), u=d[D_U:D_U + 4].copy(), sliding=d[D_S:D_S + 4].copy(),
+            att_desired=d[D_ATT:D_ATT + 3], u=d[D_U:D_U + 4], sliding=d[D_S:D_S + 4],
             w_cmd=self._w.copy(), w_max=af.omega_max_rad_s,
             thrust_max=4.0 * af.thrust_coeff_b * af.omega_max_rad_s ** 2,
             armed=self.armed, mode=self.mode, landed=self.landed_state, status=self.system_status,
-            loss_estimate=d[D_FFILT:D_FFILT + 4].copy(), loss_applied=d[D_FAPP:D_FAPP + 4].copy(),
-            residual=d[D_INJ:D_INJ + 6].copy(), detected=detected,
+            loss_estimate=d[D_FFILT:D_FFILT + 4], loss_applied=d[D_FAPP:D_FAPP + 4],
+            residual=d[D_INJ:D_INJ + 6], detected=detected,
             isolated_mask=int(sum(1 << j for j in range(4) if iso[j])),
             detection_time_s=float(self.cstate.fdi[0, 1]) if detected else math.nan,
             reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,

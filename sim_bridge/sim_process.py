@@ -161,6 +161,7 @@ class _Link(asyncio.DatagramProtocol):
         self.wake = asyncio.Event()
         self.sleeping_until: float | None = None     # the timer task's deadline
         self.sock = None                              # raw socket for the lockstep fast path
+        self.busy_s = 0.0                             # time spent answering (for the benchmark)
 
     def connection_made(self, transport) -> None:
         self.transport = transport
@@ -171,9 +172,11 @@ class _Link(asyncio.DatagramProtocol):
             spin_receive(self.sock, self._handle)
 
     def _handle(self, data: bytes, addr) -> None:
+        t0 = time.perf_counter()
         now = self.loop.time()
         self.server.receive_datagram(data, now)
         self.flush(now)
+        self.busy_s += time.perf_counter() - t0
         # Wake the timer only if its deadline moved earlier: a later one it finds on
         # waking (handle_timer ignores early calls), which saves a task switch per message.
         deadline = self.server.get_timer()
@@ -184,8 +187,12 @@ class _Link(asyncio.DatagramProtocol):
         log.debug("socket error: %s", exc)
 
     def flush(self, now: float) -> None:
+        send = self.sock.sendto if self.sock is not None else self.transport.sendto
         for datagram in self.server.datagrams_to_send(now):
-            self.transport.sendto(datagram, self.autopilot)
+            try:
+                send(datagram, self.autopilot)
+            except OSError as error:                  # e.g. the autopilot's port closed
+                log.debug("send failed: %s", error)
         if self.server.done:
             self.stop.set()
 
@@ -204,8 +211,9 @@ async def _timer(server: HilServer, link: _Link) -> None:
             link.flush(now)
 
 
-async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str, int]) -> str:
-    """Run until a signal or the duration; returns why it stopped."""
+async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str, int],
+                 busy: list) -> str:
+    """Run until a signal or the duration; returns why it stopped (busy[0]: time answering)."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     why = []
@@ -227,6 +235,7 @@ async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str,
             timer.cancel()
     finally:
         transport.close()
+        busy.append(link.busy_s)
     return why[0] if why else "duration reached"
 
 
@@ -244,8 +253,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     # Load the compiled kernel now, not on the first step (~0.4 s) with the clock running.
     Plant(args.airframe).step(np.zeros(4))
+    busy: list = []
     try:
-        why = asyncio.run(_serve(server, args.bind, autopilot))
+        why = asyncio.run(_serve(server, args.bind, autopilot, busy))
     except OSError as error:
         host, port = args.bind
         sys.stderr.write(f"aftc-sim: cannot open the HIL socket on {host}:{port}: {error.strerror}\n")
@@ -253,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     stats = server.stats()
     counts = ", ".join(f"{k} {v}" for k, v in stats.items() if k != "time_s")
     sys.stderr.write(f"aftc-sim: stopped ({why}) at t={stats['time_s']:.3f} s: {counts}, "
-                     f"cpu {time.process_time():.2f} s\n")
+                     f"cpu {time.process_time():.2f} s, hil busy {busy[0] if busy else 0.0:.2f} s\n")
     return 0
 
 

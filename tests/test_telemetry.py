@@ -200,7 +200,7 @@ def test_position_in_ned_and_global():
     lpos = one("LOCAL_POSITION_NED", snap)
     assert (lpos.x, lpos.y, lpos.z) == pytest.approx((4.0, 3.0, -5.0))
     assert (lpos.vx, lpos.vy, lpos.vz) == pytest.approx((2.0, 1.0, -0.5))
-    assert lpos.time_boot_ms == 12345
+    assert lpos.time_boot_ms == 12346           # rounded: 0.058 s must be 58 ms, not 57
 
     gpos = one("GLOBAL_POSITION_INT", snap)
     dlat = math.degrees(4.0 / R_EARTH_M)

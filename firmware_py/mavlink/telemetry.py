@@ -134,7 +134,7 @@ def _int(value: float, lo: int, hi: int, invalid: int = 0) -> int:
 
 
 def _ms(t: float) -> int:
-    return int(t * 1e3) & 0xFFFFFFFF        # time_boot_ms wraps as the uint32 does
+    return round(t * 1e3) & 0xFFFFFFFF      # rounded (0.058 s * 1e3 is 57.999...); wraps as uint32
 
 
 def _us(t: float) -> int:
@@ -150,10 +150,15 @@ def _cdeg(angle_rad: float) -> int:
     return round(math.degrees(angle_rad) % 360.0 * 100.0) % 36000
 
 
+_memo: list = [None, None, None]      # the last snapshot, its NedState and its target
+
+
 def _ned(snap: VehicleSnapshot) -> NedState | None:
-    if snap.x is None or not np.all(np.isfinite(snap.x)):
-        return None
-    return state_to_ned(snap.x)
+    """The snapshot's state in NED, converted once per snapshot (several builders need it)."""
+    if _memo[0] is not snap:
+        ok = snap.x is not None and np.all(np.isfinite(snap.x))
+        _memo[:] = [snap, state_to_ned(snap.x) if ok else None, None]
+    return _memo[1]
 
 
 def _global(snap: VehicleSnapshot, ned: NedState) -> tuple[float, float, float]:

@@ -4,7 +4,7 @@ Why the fast path: on these (virtual, shared) machines a process woken from epol
 a datagram pays ~100 us, a blocking recv ~30 us, a poll that finds the datagram
 already there ~2 us; and asyncio adds its own ~70 us per wake-up. In lockstep each
 side answers the other within ~50 us, so after sending, a shell polls its HIL socket
-for up to SPIN_S before returning to the event loop: a 100 s flight then takes
+for up to SPIN_S (1 ms) before returning to the event loop: a 100 s flight then takes
 seconds instead of tens of seconds. The burst is bounded (MAX_BURST datagrams) so
 ground-station traffic, timers and signals are served every few milliseconds.
 """
@@ -14,7 +14,7 @@ import socket
 import time
 from collections.abc import Callable
 
-SPIN_S = 300e-6
+SPIN_S = 1e-3
 MAX_BURST = 40
 RECV_SIZE = 65535
 
