@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import logging
 import math
 import os
@@ -34,6 +35,7 @@ log = logging.getLogger("aftc.autopilot")
 
 BATCH_S = 0.005          # lockstep: longest a ground-station frame waits for company (wall)
 BATCH_BYTES = 1400       # fits a loopback or Ethernet MTU
+SLEEP_MARGIN_S = 1.2e-3  # real time: wake this early (epoll's ms rounding + wake-up latency)
 
 
 class UserError(Exception):
@@ -195,6 +197,7 @@ class Shell:
         node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup),
                              self.table, links, hil, loop.time(), time.time())
         node.vehicle.warm_up()             # compiled kernels loaded before the clock starts
+        gc.freeze()                        # start-up objects out of the collector's way: shorter pauses
         node.on_params_changed = self._save_params
         node.on_signing_key = self._save_key
         self.node = node
@@ -290,7 +293,13 @@ class Shell:
             while True:
                 n += 1
                 target = start + n * period
-                await asyncio.sleep(max(0.0, target - loop.time()))
+                # epoll sleeps in whole milliseconds, rounded up: sleep to just short of
+                # the target, then poll the clock for the rest (well under a millisecond).
+                delay = target - loop.time() - SLEEP_MARGIN_S
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                while loop.time() < target:
+                    pass
                 now = loop.time()
                 late = now - target
                 if late > period:                      # missed whole periods: skip, never burst
