@@ -16,8 +16,8 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/aftc reproduce --out $(OUT)/reproduction --quick
-	@echo "Report: $(OUT)/reproduction/reproduction.md (figures beside it)"
+	$(BIN)/aftc sitl --mission helix --fault 1:0.55@40 --lockstep --out $(OUT)/demo
+	@echo "Report: $(OUT)/demo/report.md (the paper's helix flown over MAVLink; figures beside it)"
 
 reproduce: $(STAMP)
 	$(BIN)/aftc reproduce --out docs --sweep
@@ -27,6 +27,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_offline.py
+	$(BIN)/python benchmarks/bench_sitl.py
 
 clean-cache:  ## numba caches do not notice edits to kernels they call in other files
 	find firmware_py sim_bridge gcs_scripts benchmarks -name "*.nbi" -delete -o -name "*.nbc" -delete

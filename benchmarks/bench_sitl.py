@@ -12,7 +12,9 @@ Run: make bench  (or .venv/bin/python benchmarks/bench_sitl.py [--realtime-s 60]
    (housekeeping, telemetry), physics (Plant.step), and a UDP round trip between two
    processes with the lockstep fast path.
 3. Real time at speedup 1 for --realtime-s s (a hovering vehicle): the autopilot's
-   period lateness p50 / p99 / max, overruns, and CPU use of each process.
+   period lateness p50 / p99 / max, overruns, and CPU use of each process; beside it
+   the same figures for a bare Python loop sleeping to 2 ms deadlines (the machine's
+   own scheduling noise).
 """
 from __future__ import annotations
 
@@ -56,6 +58,11 @@ def _cpu(log: str) -> float:
     return float(m.group(1)) if m else float("nan")
 
 
+def _busy(log: str) -> float:
+    m = re.search(r"hil busy ([0-9.]+) s", log)
+    return float(m.group(1)) if m else float("nan")
+
+
 def lockstep_helix(tmp: Path) -> dict:
     items = helix_mission()
     received = {"n": 0}
@@ -74,9 +81,16 @@ def lockstep_helix(tmp: Path) -> dict:
             if m.get_type() == "AFTC_FAULT_STATUS":
                 t_sim = m.time_usec * 1e-6
         wall = time.monotonic() - t_arm
+    periods = t_sim * 500
+    ap, sim = s.logs["autopilot"][1], s.logs["sim"][1]
     return {"sim_s": t_sim, "wall_s": wall, "real_time_factor": t_sim / wall,
             "gcs_messages_per_sim_s": received["n"] / t_sim,
-            "cpu_autopilot_s": _cpu(s.logs["autopilot"][1]), "cpu_plant_s": _cpu(s.logs["sim"][1])}
+            "cpu_autopilot_s": _cpu(ap), "cpu_plant_s": _cpu(sim),
+            # time each process spends answering the other, per control period (the rest of
+            # a period is the round trip and the other side's work)
+            "autopilot_busy_us_per_period": 1e6 * _busy(ap) / periods,
+            "plant_busy_us_per_period": 1e6 * _busy(sim) / periods,
+            "wall_us_per_period": 1e6 * wall / periods}
 
 
 def per_period_costs(n: int = 20000) -> dict:
@@ -162,6 +176,32 @@ def udp_round_trip(n: int = 20000) -> float:
     return float(out.stdout.strip())
 
 
+_SLEEP_LOOP = r'''
+import sys, time
+period, n_end = 0.002, int(float(sys.argv[1]) / 0.002)
+start, lates = time.monotonic(), []
+for n in range(1, n_end + 1):
+    target = start + n * period
+    d = target - time.monotonic()
+    if d > 0:
+        time.sleep(d)
+    lates.append(time.monotonic() - target)
+lates.sort()
+over = sum(1 for x in lates if x > period)
+print(over, len(lates), lates[len(lates) // 2] * 1e3, lates[int(0.99 * (len(lates) - 1))] * 1e3, lates[-1] * 1e3)
+'''
+
+
+def sleep_loop_baseline(seconds: float) -> dict:
+    """The machine's own noise: a bare Python loop sleeping to 2 ms deadlines, nothing else."""
+    out = subprocess.run([sys.executable, "-c", _SLEEP_LOOP, str(seconds)], capture_output=True,
+                         text=True, timeout=seconds + 60)
+    over, n, p50, p99, mx = out.stdout.split()
+    return {"seconds": seconds, "overruns": int(over), "periods": int(n),
+            "overrun_fraction": int(over) / int(n),
+            "lateness_ms": {"p50": float(p50), "p99": float(p99), "max": float(mx)}}
+
+
 def realtime(tmp: Path, seconds: float) -> dict:
     with sitl(tmp, lockstep=False) as s:
         s.heartbeat()
@@ -197,6 +237,8 @@ def main(argv=None) -> int:
         out["per_period"]["udp_round_trip_us"] = udp_round_trip()
         print("per period:", json.dumps(out["per_period"]))
         if args.realtime_s > 0:
+            out["sleep_loop_baseline"] = sleep_loop_baseline(min(args.realtime_s, 30.0))
+            print("bare sleep loop:", json.dumps(out["sleep_loop_baseline"]))
             out["realtime"] = realtime(Path(tmp) / "rt", args.realtime_s)
             print("real time:", json.dumps(out["realtime"]))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
