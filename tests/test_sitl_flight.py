@@ -37,12 +37,12 @@ def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
     assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
     assert s.command(aftc.MAV_CMD_MISSION_START, 0, 0) == aftc.MAV_RESULT_ACCEPTED
     assert s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) == aftc.MAV_RESULT_ACCEPTED
-    pos, status, texts = [], [], []
+    pos, status, texts, reached = [], [], [], []
     deadline = time.monotonic() + wall_timeout_s
     t_end = None
     while time.monotonic() < deadline:
-        m = s.conn.recv_match(type=["LOCAL_POSITION_NED", "AFTC_FAULT_STATUS", "STATUSTEXT"],
-                              blocking=True, timeout=1.0)
+        m = s.conn.recv_match(type=["LOCAL_POSITION_NED", "AFTC_FAULT_STATUS", "STATUSTEXT",
+                                    "MISSION_ITEM_REACHED"], blocking=True, timeout=1.0)
         if m is None or m.get_srcSystem() != s.sysid:
             continue
         kind = m.get_type()
@@ -53,10 +53,12 @@ def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
                 break
         elif kind == "AFTC_FAULT_STATUS":
             status.append(m)
+        elif kind == "MISSION_ITEM_REACHED":
+            reached.append(m.seq)
         else:
             texts.append(m.text)
     assert t_end is not None, f"flight did not reach {duration_s} s of sim time in {wall_timeout_s} s"
-    return np.array(pos), status, texts
+    return np.array(pos), status, texts, reached
 
 
 def compare(pos: np.ndarray, rec, dt: float) -> float:
@@ -89,8 +91,9 @@ def check_fault_status(status, texts, onset=40.0, loss=0.55):
 def test_helix_mission_lockstep_matches_offline(tmp_path):
     items = helix_mission()
     with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", FAULT)) as s:
-        pos, status, texts = fly(s, items, 100.0)
+        pos, status, texts, reached = fly(s, items, 100.0)
     t_det = check_fault_status(status, texts)
+    assert reached == sorted(reached) and len(reached) >= len(items) - 3   # nearly all by 100 s
     rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), faults=(MotorFault.parse(FAULT),),
                              duration_s=100.0, log_hz=500.0))
     assert rec.completed
@@ -105,8 +108,9 @@ def test_square_mission_in_steps_lockstep_matches_offline(tmp_path):
     items = square_mission()
     params = (("MIS_STEPS", 1),)
     with sitl(tmp_path, sim_args=("--fault", FAULT), ap_args=("--param", "MIS_STEPS=1")) as s:
-        pos, status, texts = fly(s, items, 100.0)
+        pos, status, texts, reached = fly(s, items, 100.0)
     check_fault_status(status, texts)
+    assert reached[:4] == [0, 1, 2, 3]
     rec = simulate(SimConfig(mission=items, params=params, faults=(MotorFault.parse(FAULT),),
                              duration_s=100.0, log_hz=500.0))
     assert rec.completed

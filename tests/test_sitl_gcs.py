@@ -208,3 +208,28 @@ def test_setup_signing_from_the_gcs(tmp_path):
         # ... and signed ones accepted
         assert s.command(aftc.MAV_CMD_REQUEST_MESSAGE, aftc.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
     assert (tmp_path / "ap0" / "signing_key").read_text().strip() == key.hex()
+
+
+def test_reposition_change_speed_and_return_to_launch(tmp_path):
+    from firmware_py.frames import Home
+    with sitl(tmp_path) as s:
+        _fly_hover(s, alt=2.0)
+        lat, lon, _ = Home().to_global(6.0, 8.0, 0.0)           # 6 m east, 8 m north of home
+        assert s.command(aftc.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0, -1) == aftc.MAV_RESULT_ACCEPTED
+        assert s.command(aftc.MAV_CMD_DO_CHANGE_SPEED, 1, math.nan) == aftc.MAV_RESULT_DENIED
+        s.conn.mav.command_int_send(s.sysid, 1, aftc.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                    aftc.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan,
+                                    int(round(lat * 1e7)), int(round(lon * 1e7)), 3.0)
+        ack = s.recv("COMMAND_ACK", cond=lambda m: m.command == aftc.MAV_CMD_DO_REPOSITION)
+        assert ack.result == aftc.MAV_RESULT_ACCEPTED
+        there = s.recv("LOCAL_POSITION_NED", timeout=40,
+                       cond=lambda m: math.hypot(m.x - 8.0, m.y - 6.0) < 0.1 and abs(m.z + 3.0) < 0.1)
+        assert there is not None
+        fast = s.recv("LOCAL_POSITION_NED", timeout=5)
+        assert math.hypot(fast.vx, fast.vy) < 0.3               # arrived and holding
+        assert s.command(aftc.MAV_CMD_NAV_RETURN_TO_LAUNCH) == aftc.MAV_RESULT_ACCEPTED
+        hb = s.recv("HEARTBEAT", cond=lambda m: m.custom_mode == modes.custom_mode_of("rtl"))
+        assert hb is not None
+        assert s.recv("STATUSTEXT", timeout=90, cond=lambda m: "Landing detected" in m.text) is not None
+        home = s.recv("LOCAL_POSITION_NED")
+        assert math.hypot(home.x, home.y) < 0.2 and abs(home.z) < 0.1
