@@ -435,7 +435,8 @@ class AutopilotNode:
     # ---- output -------------------------------------------------------------------------
     def _text(self, severity: int, text: str) -> None:
         log.info("%s", text)
-        self._broadcast(statustext(text, severity))
+        for msg in statustext(text, severity):
+            self._broadcast(msg)
 
     def _broadcast(self, msg) -> None:
         # Unsigned links share one frame (one sequence number for the component, as

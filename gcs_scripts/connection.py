@@ -20,6 +20,29 @@ def use_dialect() -> None:
     mavutil.current_dialect = "aftc"
 
 
+class StatusTextChunks:
+    """Joins MAVLink 2 chunked STATUSTEXTs (same id, chunk_seq 0, 1, ...; a chunk shorter
+    than 50 characters is the last). As a message hook: the last chunk's .text becomes the
+    whole text and the earlier chunks' .text is emptied, so readers see each text once."""
+
+    def __init__(self) -> None:
+        self._parts: dict = {}
+
+    def __call__(self, conn, msg) -> None:
+        if msg.get_type() != "STATUSTEXT" or not getattr(msg, "id", 0):
+            return
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.id)
+        parts = self._parts.setdefault(key, {})
+        parts[msg.chunk_seq] = msg.text
+        if len(msg.text) < 50:                          # the last chunk
+            msg.text = "".join(parts[k] for k in sorted(parts))
+            del self._parts[key]
+        else:
+            msg.text = ""
+        if len(self._parts) > 32:                       # a lost last chunk must not pile up
+            self._parts.pop(next(iter(self._parts)))
+
+
 def connect(address: str, *, source_system: int = GCS_SYSID, source_component: int = GCS_COMPID,
             key: str | None = None):
     """mavutil connection to `address` (e.g. 'udpin:127.0.0.1:14550'), signing if a key is given."""
@@ -28,4 +51,5 @@ def connect(address: str, *, source_system: int = GCS_SYSID, source_component: i
                                       source_component=source_component, autoreconnect=False)
     if key is not None:
         conn.setup_signing(signing_key(key), sign_outgoing=True)   # timestamp: now, per the spec
+    conn.message_hooks.append(StatusTextChunks())
     return conn

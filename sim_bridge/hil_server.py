@@ -196,7 +196,8 @@ class HilServer:
                 list(truth.fault_type), truth.stuck_mask, WIRE_STATUS[truth.status]))
         for event in events:
             severity = aftc.MAV_SEVERITY_INFO if event.kind == "clear" else aftc.MAV_SEVERITY_WARNING
-            self._emit(statustext(event.text(), severity))
+            for msg in statustext(event.text(), severity):
+                self._emit(msg)
 
     def _emit(self, msg) -> None:
         self._out.append(msg.pack(self._tx))

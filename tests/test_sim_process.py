@@ -288,7 +288,7 @@ def test_fault_commands_on_a_fake_clock():
                         ((1, 0.5, 3), "param3 out of range [0, 2]"),
                         ((1, 0.5, 0, NAN, NAN), "param4 is not a number")]:
         out = send(command_long(INJECT, *params))
-        assert ack(out) == DENIED and why in texts(out)[0]
+        assert ack(out) == DENIED and why in "".join(texts(out))     # chunked if long
     assert ack(send(command_long(CLEAR, 7))) == DENIED
     assert ack(send(command_long(FAILURE, MOTOR_UNIT, aftc.FAILURE_TYPE_OFF, 5))) == DENIED
     gyro = aftc.FAILURE_UNIT_SENSOR_GYRO

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .wire import STATUSTEXT_LEN, Message, Sender, addressed_to, sender_of, statustext
+from .wire import Message, Sender, addressed_to, sender_of, statustext
 
 log = logging.getLogger(__name__)
 
@@ -110,9 +110,7 @@ class CommandDispatcher:
             self._recent[(sender, command)] = (outcome, now)
         self._out.append(self._ack(sender, command, outcome))
         if outcome.reason:
-            text = f"{command_name(command)}: {outcome.reason}"
-            # the reason matters more than the name when both do not fit in one STATUSTEXT
-            self._out.append(statustext(text if len(text) <= STATUSTEXT_LEN else outcome.reason))
+            self._out.extend(statustext(f"{command_name(command)}: {outcome.reason}"))
 
     def messages_to_send(self, now: float) -> list[Message]:
         out, self._out = self._out, []

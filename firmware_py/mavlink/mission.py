@@ -368,7 +368,7 @@ class MissionProtocol:
             self._current = msg.seq
             self._events.append(CurrentChanged(msg.seq))
         else:
-            self._out.append(statustext(f"MISSION_SET_CURRENT: no item {msg.seq}"))
+            self._out.extend(statustext(f"MISSION_SET_CURRENT: no item {msg.seq}"))
         self._out.append(self.current_message())   # the spec: emit whether or not it changed
 
     _HANDLERS: dict[str, Callable[[MissionProtocol, Message, Sender, float], None]] = {

@@ -266,12 +266,12 @@ class ParamProtocol:
     def _on_set(self, msg: Message) -> None:
         name = text(msg.param_id)
         if name not in self.table:
-            self._urgent.append(statustext(f"PARAM_SET: unknown parameter {name}"))
+            self._urgent.extend(statustext(f"PARAM_SET: unknown parameter {name}"))
             return
         old = self.table[name]
         reason = self.table.set(name, msg.param_value)
         self._urgent.append(self.value_message(self.table.index(name)))
         if reason is not None:
-            self._urgent.append(statustext(f"{name} refused: {reason}"))
+            self._urgent.extend(statustext(f"{name} refused: {reason}"))
         elif self.table[name] != old:
             self._events.append(ParamChanged(name, self.table[name]))

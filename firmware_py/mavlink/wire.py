@@ -1,6 +1,7 @@
 """Small helpers shared by the protocol modules: addressing and text fields."""
 from __future__ import annotations
 
+import itertools
 from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -41,7 +42,18 @@ def text(field: str | bytes) -> str:
     return field.split("\x00", 1)[0]
 
 
-def statustext(message: str, severity: int = mavlink2.MAV_SEVERITY_WARNING) -> Message:
-    """A single-chunk STATUSTEXT; longer text is cut so it never needs chunking."""
-    raw = message.encode("ascii", errors="replace")[:STATUSTEXT_LEN]
-    return mavlink2.MAVLink_statustext_message(severity, raw)
+_chunked_ids = itertools.count(1)
+
+
+def statustext(message: str, severity: int = mavlink2.MAV_SEVERITY_WARNING) -> list[Message]:
+    """STATUSTEXT(s) for message: one if it fits in 50 characters, else MAVLink 2 chunks
+    (same id, chunk_seq 0, 1, ...; a shorter, null-padded last chunk ends it, an empty
+    one if the text divides evenly), which MAVProxy and QGC put back together."""
+    raw = message.encode("ascii", errors="replace")
+    if len(raw) <= STATUSTEXT_LEN:
+        return [mavlink2.MAVLink_statustext_message(severity, raw)]
+    ident = next(_chunked_ids) % 65535 + 1
+    chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+    if len(chunks[-1]) == STATUSTEXT_LEN:
+        chunks.append(b"")
+    return [mavlink2.MAVLink_statustext_message(severity, c, ident, k) for k, c in enumerate(chunks)]
