@@ -84,6 +84,7 @@ class AutopilotNode:
         self.dt = self.vehicle.dt
         self.params = ParamProtocol(table, cfg.sysid, COMPID)
         self.mission = MissionProtocol(cfg.sysid, COMPID)
+        self.mission.state_of = self.vehicle.mission_state
         self.commands = CommandDispatcher(cfg.sysid, COMPID)
         self.streams = StreamScheduler()
         self._out: list[tuple[Link, bytes, Addr]] = []

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from firmware_py.mavlink import modes
-from firmware_py.mavlink.command import Command, CommandDenied, Outcome
+from firmware_py.mavlink.command import Command, CommandDenied
 from firmware_py.mavlink.dialect import aftc
 
 if TYPE_CHECKING:

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py.airframe import Airframe
-from firmware_py.core.config import CoreConfig, RECONFIG_MODES
+from firmware_py.core.config import CoreConfig
 from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
 from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
@@ -336,7 +336,7 @@ class Vehicle:
             return
         self.gcs_ok = False
         action = FAULT_ACTIONS[self.cfg.failsafe.gcs_action]
-        self._text(aftc.MAV_SEVERITY_WARNING, f"GCS link lost" + (f": {action}" if action != "continue" else ""))
+        self._text(aftc.MAV_SEVERITY_WARNING, "GCS link lost" + (f": {action}" if action != "continue" else ""))
         if self.armed and self._airborne and action != "continue":
             self._switch(action)
 
@@ -411,16 +411,7 @@ class Vehicle:
         iso = self.cstate.isolated[0]
         af = self.cfg.airframe
         n_items = len(self.items)
-        if not n_items:
-            mstate = aftc.MISSION_STATE_NO_MISSION
-        elif self.mode == "mission" and self.armed:
-            mstate = aftc.MISSION_STATE_ACTIVE
-        elif self.mission_seq >= n_items - 1 and self._reached_sent >= n_items - 1:
-            mstate = aftc.MISSION_STATE_COMPLETE
-        elif self.mission_seq > 0:
-            mstate = aftc.MISSION_STATE_PAUSED
-        else:
-            mstate = aftc.MISSION_STATE_NOT_STARTED
+        mstate, _ = self.mission_state()
         detected = bool(self.cstate.fdi[0, 0] > 0.5)
         return VehicleSnapshot(
             time_s=self.t, x=None if self.x is None else self.x.copy(), ref=self._ref.copy(),
@@ -436,6 +427,17 @@ class Vehicle:
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
             speed_mps=self.speed, load=0.0)
 
-    @property
-    def reconfig_index(self) -> int:
-        return RECONFIG_MODES.index(self.cfg.core.reconfig)
+    def mission_state(self) -> tuple[int, int]:
+        """(MISSION_STATE, mission_mode) for MISSION_CURRENT: mode 1 in mission mode, else 2."""
+        n_items = len(self.items)
+        if not n_items:
+            state = aftc.MISSION_STATE_NO_MISSION
+        elif self.mode == "mission" and self.armed:
+            state = aftc.MISSION_STATE_ACTIVE
+        elif self.mission_seq >= n_items - 1 and self._reached_sent >= n_items - 1:
+            state = aftc.MISSION_STATE_COMPLETE
+        elif self.mission_seq > 0:
+            state = aftc.MISSION_STATE_PAUSED
+        else:
+            state = aftc.MISSION_STATE_NOT_STARTED
+        return state, 1 if self.mode == "mission" else 2

@@ -21,7 +21,6 @@ wrote (0.2, not 0.200000003). The onset itself is announced by the plant when it
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

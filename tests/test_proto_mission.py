@@ -377,8 +377,16 @@ def _item(**changes) -> MissionItem:
     ({"command": mavlink2.MAV_CMD_NAV_LOITER_UNLIM}, mavlink2.MAV_MISSION_UNSUPPORTED),
     ({"frame": mavlink2.MAV_FRAME_MISSION}, mavlink2.MAV_MISSION_UNSUPPORTED_FRAME),
     ({"frame": mavlink2.MAV_FRAME_LOCAL_NED}, mavlink2.MAV_MISSION_UNSUPPORTED_FRAME),
-    ({"param1": math.nan}, mavlink2.MAV_MISSION_INVALID_PARAM1),
+    ({"param1": math.nan}, mavlink2.MAV_MISSION_ACCEPTED),                     # NaN: the default
     ({"param1": -1.0}, mavlink2.MAV_MISSION_INVALID_PARAM1),
+    ({"command": mavlink2.MAV_CMD_NAV_TAKEOFF, "param1": math.nan, "param2": math.nan,
+      "param3": math.nan}, mavlink2.MAV_MISSION_ACCEPTED),                    # as MAVSDK sends it
+    ({"command": mavlink2.MAV_CMD_NAV_LAND, "param1": math.nan, "param2": math.nan},
+     mavlink2.MAV_MISSION_ACCEPTED),
+    ({"command": mavlink2.MAV_CMD_NAV_DELAY, "frame": mavlink2.MAV_FRAME_MISSION, "param1": 3.0,
+      "param2": -1.0, "param3": -1.0, "param4": -1.0}, mavlink2.MAV_MISSION_ACCEPTED),
+    ({"command": mavlink2.MAV_CMD_NAV_DELAY, "frame": mavlink2.MAV_FRAME_MISSION,
+      "param1": math.nan}, mavlink2.MAV_MISSION_INVALID_PARAM1),              # no default
     ({"param2": math.inf}, mavlink2.MAV_MISSION_INVALID_PARAM2),
     ({"x": 910000000}, mavlink2.MAV_MISSION_INVALID_PARAM5_X),
     ({"y": -1810000000}, mavlink2.MAV_MISSION_INVALID_PARAM6_Y),

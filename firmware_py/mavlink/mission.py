@@ -119,20 +119,25 @@ Validator = Callable[[MissionItem], int]   # MAV_MISSION_ACCEPTED or the MAV_MIS
 
 class _Rule(NamedTuple):
     frames: frozenset[int]
-    minimum: dict[int, float]   # param index (1..4) that must be finite -> its minimum
+    minimum: dict[int, float]   # param index (1..4) -> its minimum when given (not NaN)
     positioned: bool            # x/y/z are a position: lat/lon range, finite altitude
+    required: frozenset[int] = frozenset()   # params without a default: NaN refused
 
 
 _FREE = -math.inf
+# NaN is accepted in a param unless `required`: the spec lets "NaN ... indicate
+# optional/default values" (MAVSDK sends NAV_TAKEOFF and NAV_LAND with params 1-4 all NaN);
+# the minimum applies to a given value, and infinities are refused.
 _RULES: dict[int, _Rule] = {
-    # param4 (yaw) may be NaN per the spec: "NaN to use the current system yaw heading mode"
     mavlink2.MAV_CMD_NAV_WAYPOINT: _Rule(_GLOBAL, {1: 0.0, 2: 0.0, 3: _FREE}, True),
     mavlink2.MAV_CMD_NAV_TAKEOFF: _Rule(_GLOBAL, {1: _FREE, 3: _FREE}, True),
     mavlink2.MAV_CMD_NAV_LAND: _Rule(_GLOBAL, {1: _FREE, 2: _FREE}, True),
     mavlink2.MAV_CMD_NAV_LOITER_TIME: _Rule(_GLOBAL, {1: 0.0, 3: _FREE}, True),
+    # NAV_DELAY (what MAVSDK sends for a loiter time): param1 s, params 2-4 time of day (-1: off)
+    mavlink2.MAV_CMD_NAV_DELAY: _Rule(_GLOBAL | {mavlink2.MAV_FRAME_MISSION}, {1: 0.0}, False, frozenset({1})),
     mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: _Rule(_GLOBAL | {mavlink2.MAV_FRAME_MISSION}, {}, False),
     mavlink2.MAV_CMD_DO_CHANGE_SPEED: _Rule(_GLOBAL | {mavlink2.MAV_FRAME_MISSION},
-                                            {1: _FREE, 2: -2.0, 3: -2.0}, False),
+                                            {1: _FREE, 2: -2.0, 3: -2.0}, False, frozenset({2})),
 }
 
 
@@ -145,6 +150,8 @@ def validate_item(item: MissionItem) -> int:
         return mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
     for index, minimum in rule.minimum.items():
         value = item.params[index - 1]
+        if math.isnan(value) and index not in rule.required:
+            continue
         if not (math.isfinite(value) and value >= minimum):
             return getattr(mavlink2, f"MAV_MISSION_INVALID_PARAM{index}")
     if rule.positioned:
@@ -230,6 +237,10 @@ class MissionProtocol:
     def busy(self) -> bool:
         return self._transfer is not None
 
+    # (mission_state, mission_mode) for MISSION_CURRENT; the autopilot knows them, the
+    # protocol does not (left at 0, "not reported", when nobody tells it).
+    state_of: Callable[[], tuple[int, int]] | None = None
+
     def set_current(self, seq: int) -> bool:
         """The autopilot moved on to item seq: announce it (MISSION_CURRENT)."""
         if not 0 <= seq < len(self._items):
@@ -243,7 +254,8 @@ class MissionProtocol:
         if not self._items:
             return mavlink2.MAVLink_mission_current_message(
                 0, UINT16_MAX, mavlink2.MISSION_STATE_NO_MISSION)
-        return mavlink2.MAVLink_mission_current_message(self._current, len(self._items))
+        state, mode = self.state_of() if self.state_of is not None else (0, 0)
+        return mavlink2.MAVLink_mission_current_message(self._current, len(self._items), state, mode)
 
     # --- sans-I/O surface -------------------------------------------------------
     def receive(self, msg: Message, now: float) -> None:

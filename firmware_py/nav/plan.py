@@ -42,6 +42,7 @@ _KIND = {
     mav.MAV_CMD_NAV_TAKEOFF: "takeoff",
     mav.MAV_CMD_NAV_LAND: "land",
     mav.MAV_CMD_NAV_LOITER_TIME: "loiter",
+    mav.MAV_CMD_NAV_DELAY: "loiter",             # here, for param1 s (MAVSDK's loiter time)
     mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: "rtl",
     mav.MAV_CMD_DO_CHANGE_SPEED: "speed",
 }
@@ -91,6 +92,10 @@ def _nav_item(item: MissionItem, home: Home) -> NavItem:
     seq = item.seq
     if kind == "rtl":
         return NavItem(seq, kind)
+    if item.command == mav.MAV_CMD_NAV_DELAY:
+        if not (math.isfinite(item.param1) and item.param1 >= 0.0):
+            raise PlanError(seq, f"delay {item.param1} s must be finite and >= 0")
+        return NavItem(seq, kind, (math.nan,) * 3, hold_s=float(item.param1))
     if kind == "speed":
         if item.param1 in (2, 3):
             raise PlanError(seq, "climb/descent speed changes are not supported")
@@ -111,10 +116,11 @@ def _nav_item(item: MissionItem, home: Home) -> NavItem:
         return NavItem(seq, kind, (math.nan,) * 3 if here else (east, north, math.nan), yaw=yaw)
     if up < MIN_ALT_M:
         raise PlanError(seq, f"altitude {up:.2f} m is below ground (< {MIN_ALT_M} m from home)")
-    if not (math.isfinite(item.param1) and item.param1 >= 0.0):
+    hold = 0.0 if math.isnan(item.param1) else item.param1          # NaN: the default, no hold
+    if not (math.isfinite(hold) and hold >= 0.0):
         raise PlanError(seq, f"hold time {item.param1} s must be finite and >= 0")
-    return NavItem(seq, kind, (east, north, up), hold_s=float(item.param1), yaw=yaw,
-                   radius=float(item.param2) if kind == "waypoint" else 0.0)
+    radius = item.param2 if kind == "waypoint" and math.isfinite(item.param2) else 0.0
+    return NavItem(seq, kind, (east, north, up), hold_s=float(hold), yaw=yaw, radius=float(radius))
 
 
 def _local(item: MissionItem, home: Home, here: bool) -> tuple[float, float, float]:
