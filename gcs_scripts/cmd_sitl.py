@@ -10,9 +10,11 @@ summary.json (the keys of `aftc simulate`), the figures, processes.log; and DIR/
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -61,11 +63,14 @@ def _mission(name: str):
     if name == "square":
         return missions.square_mission(), None, (("MIS_STEPS", 1),)
     from gcs_scripts.mission_files import MissionFileError, read_items
+    from gcs_scripts.cli import UserError
     try:
-        return read_items(Path(name)), None, ()
+        items = read_items(Path(name))
     except (OSError, MissionFileError) as err:
-        from gcs_scripts.cli import UserError
         raise UserError(str(err)) from None
+    if not items:
+        raise UserError(f"{name}: the mission has no items")
+    return items, None, ()
 
 
 def run(args) -> int:
@@ -76,6 +81,11 @@ def run(args) -> int:
         raise UserError("--instances must be within 1..16")
     if not 0 <= args.first_instance <= ports.MAX_INSTANCE - args.instances:
         raise UserError("--first-instance out of range")
+    clash = ports.GCS_PORT - ports.API_PORT              # the instance whose API port is 14550
+    if args.first_instance <= clash < args.first_instance + args.instances:
+        raise UserError(f"--instances {args.instances}: vehicle {ports.sysid_of(clash)}'s API link would be "
+                        f"UDP {ports.GCS_PORT}, the ground stations' port (API ports are "
+                        f"{ports.API_PORT}+N, as PX4's): at most {clash - args.first_instance} vehicles")
     lockstep = args.speedup is None
     speedup = 1.0 if lockstep else args.speedup
     if not (math.isfinite(speedup) and 0.01 <= speedup <= 100):
@@ -101,7 +111,8 @@ def run(args) -> int:
                   params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,
                   instances=args.instances, first_instance=args.first_instance, max_sim_s=args.max_time)
     t0 = time.monotonic()
-    results = run_scenario(sc, out)
+    with _sigterm_interrupts():
+        results = run_scenario(sc, out)
     report = write_outputs(sc, results, out, time.monotonic() - t0)
     for r in results:
         status = "ok" if r.ok else "FAILED"
@@ -109,6 +120,23 @@ def run(args) -> int:
               f"{r.sim_time_s:.1f} s simulated in {r.wall_s:.1f} s")
     print(f"report: {report}")
     return 0 if all(r.ok for r in results) else 1
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """SIGTERM (kill, a CI runner, systemd) ends the run as Ctrl-C does: through the
+    `finally` that stops the vehicles' processes, not by the default action, which would
+    leave aftc-sim and aftc-autopilot running on their own."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
@@ -137,6 +165,7 @@ def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
         except ValueError as err:
             lines += ["", f"Log could not be analysed: {err}", ""]
             continue
+        summary["scenario"] = _scenario(sc, faults, summary["sim_time_s"])
         write_atomic(vdir / "summary.json", json.dumps(clean_json(summary), indent=1) + "\n")
         tr, fe = summary.get("tracking", {}), summary.get("fault_estimate", {})
         lines += ["", "| figure | value |", "|---|---|"]
@@ -153,6 +182,31 @@ def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
     report = out / "report.md"
     write_atomic(report, "\n".join(lines) + "\n")
     return report
+
+
+def _scenario(sc, faults, sim_time_s: float) -> dict:
+    """The `scenario` block of `aftc simulate`'s JSON (same keys) for a SITL vehicle: the
+    core's settings as the autopilot derives them from the parameters it was given."""
+    from argparse import Namespace
+
+    from firmware_py.mavlink.params import ParamTable
+    from firmware_py.parameters import PARAMS, core_config_from, params_from_args
+
+    table = ParamTable(PARAMS)
+    defaults = table.values()
+    params_from_args(Namespace(param=[f"{n}={v}" for n, v in sc.params], params_file=None), table)
+    values = table.values()
+    core = core_config_from(values)
+    smc_default = all(values[k] == defaults[k] for k in values if k.startswith("SMC_"))
+    return {"trajectory": sc.mission_name, "duration_s": sim_time_s, "faults": [str(f) for f in faults],
+            "reconfig": core.reconfig, "gains": "default" if smc_default else "params",
+            "fdi_method": core.fdi_method, "feedforward": core.feedforward,
+            "control_hz": float(values["LOOP_RATE"]),
+            "physics_hz": PLANT_PHYSICS_HZ}
+
+
+# aftc-sim as aftc sitl starts it (no --rate): 500 Hz, 2 RK4 substeps per period.
+PLANT_PHYSICS_HZ = 1000.0
 
 
 def _fmt(v) -> str:

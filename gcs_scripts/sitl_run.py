@@ -71,8 +71,19 @@ def _fly_one(sc: Scenario, v: VehicleProcesses, out: Path, result: VehicleResult
     from gcs_scripts.tlog import Recorder, stream_for_recording
 
     sysid = v.sysid
-    conn = connect(f"udpin:127.0.0.1:{v.ports['api']}")
+    try:
+        conn = connect(f"udpin:127.0.0.1:{v.ports['api']}")
+    except OSError as err:                   # e.g. another program holds the API port
+        raise ScenarioError(f"vehicle {sysid}: cannot listen on its API link 127.0.0.1:{v.ports['api']}: "
+                            f"{err.strerror or err}") from None
     target = (sysid, 1)
+    texts: list[str] = []                    # the vehicle's STATUSTEXTs, however they were read
+
+    def keep_text(_conn, m) -> None:         # a chunked text: emptied chunks, then the whole text
+        if (m.get_type() == "STATUSTEXT" and m.text and m.get_srcSystem() == sysid
+                and m.get_srcComponent() == 1):
+            texts.append(m.text)
+    conn.message_hooks.append(keep_text)
     tlog = out / "flight.tlog"
     result.tlog = tlog
     try:
@@ -97,11 +108,13 @@ def _fly_one(sc: Scenario, v: VehicleProcesses, out: Path, result: VehicleResult
             faults = sc.faults[v.instance - sc.first_instance] if sc.faults else ()
             if sc.lockstep:
                 _inject(conn, target, faults, absolute=True)
+            n = len(texts)
             if not (o := run_command(conn, target, aftc.MAV_CMD_MISSION_START, 0, 0)).accepted:
-                raise ScenarioError(f"vehicle {sysid}: MISSION_START {o}")
+                raise ScenarioError(f"vehicle {sysid}: MISSION_START {o}: {_reason(conn, texts, n)}")
             t_wall0 = time.monotonic()
+            n = len(texts)
             if not (o := run_command(conn, target, aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1)).accepted:
-                raise ScenarioError(f"vehicle {sysid}: arming {o}: {_last_text(conn, sysid)}")
+                raise ScenarioError(f"vehicle {sysid}: arming {o}: {_reason(conn, texts, n)}")
             if not sc.lockstep:
                 _inject(conn, target, faults, absolute=False)
             _follow(sc, conn, v, result, progress, t_wall0)
@@ -118,9 +131,13 @@ def _inject(conn, target, faults, absolute: bool) -> None:
             raise ScenarioError(f"vehicle {target[0]}: fault {f} refused: {o}")
 
 
-def _last_text(conn, sysid) -> str:
-    m = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
-    return m.text if m is not None else "no reason given"
+def _reason(conn, texts: list, n: int) -> str:
+    """The vehicle's STATUSTEXTs since texts[n] (its refusal reason comes just before or after
+    the ack: run_command reads past it, the message hook keeps it), waiting 0.5 s for one."""
+    deadline = time.monotonic() + 0.5
+    while len(texts) == n and time.monotonic() < deadline:
+        conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.1)
+    return "; ".join(texts[n:]) or "no reason given"
 
 
 def _follow(sc: Scenario, conn, v: VehicleProcesses, result: VehicleResult, progress: dict,
@@ -144,7 +161,8 @@ def _follow(sc: Scenario, conn, v: VehicleProcesses, result: VehicleResult, prog
         elif kind == "MISSION_CURRENT":
             progress[v.instance] = (m.seq, m.total, t_sim)
         elif kind == "STATUSTEXT":
-            result.texts.append((t_sim, m.text))
+            if m.text:                       # the earlier chunks of a long text come emptied
+                result.texts.append((t_sim, m.text))
             if m.text.startswith("Mission finished"):
                 flying = False
         elif kind == "AFTC_PLANT_TRUTH" and m.status == 2:
@@ -165,7 +183,7 @@ def _progress_line(progress: dict, n: int) -> str:
     for i, (seq, total, t) in sorted(progress.items()):
         width = 20
         filled = int(width * (seq + 1) / total) if total and total < 65535 else 0
-        parts.append(f"v{i}: [{'#' * filled}{'.' * (width - filled)}] item {seq + 1}/{total} t={t:6.1f}s")
+        parts.append(f"v{ports.sysid_of(i)}: [{'#' * filled}{'.' * (width - filled)}] item {seq + 1}/{total} t={t:6.1f}s")
     return "  ".join(parts)
 
 
@@ -203,14 +221,16 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
             threads.append(threading.Thread(target=work, daemon=True))
         for t in threads:
             t.start()
-        while any(t.is_alive() for t in threads):
-            for t in threads:
-                t.join(timeout=0.5)
+        try:
+            while any(t.is_alive() for t in threads):
+                for t in threads:
+                    t.join(timeout=0.5)
+                if show_progress and progress:
+                    sys.stderr.write("\r" + _progress_line(progress, sc.instances)[:200])
+                    sys.stderr.flush()
+        finally:                             # the next line (or "interrupted") on a line of its own
             if show_progress and progress:
-                sys.stderr.write("\r" + _progress_line(progress, sc.instances)[:200])
-                sys.stderr.flush()
-        if show_progress and progress:
-            sys.stderr.write("\n")
+                sys.stderr.write("\n")
     finally:
         for v in vehicles:
             v.stop()
