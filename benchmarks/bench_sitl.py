@@ -30,7 +30,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -44,7 +43,6 @@ from firmware_py.mavlink.link import Link  # noqa: E402
 from firmware_py.mavlink.params import ParamTable  # noqa: E402
 from firmware_py.parameters import PARAMS  # noqa: E402
 from gcs_scripts.missions import helix_mission  # noqa: E402
-from sim_bridge.hil_server import HilServer  # noqa: E402
 from sim_bridge.plant import Plant, initial_state  # noqa: E402
 from sitl import sitl  # noqa: E402
 
@@ -106,7 +104,7 @@ def per_period_costs(n: int = 20000) -> dict:
     node.vehicle.arm()
     mav_p = aftc.MAVLink(None, 1, hil.PLANT_COMPID)
     mav_a = aftc.MAVLink(None, 1, 1)
-    addr = ("127.0.0.1", 9)
+
     t_codec = t_ctrl = t_phys = t_node = 0.0
     clock = time.perf_counter
     wall = 0.0

@@ -173,4 +173,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # As `python -m gcs_scripts.cli` this file runs as __main__, whose UserError is not the
+    # one the sub-commands import: run the imported module's main instead.
+    from gcs_scripts.cli import main as _main
+    sys.exit(_main())

@@ -15,8 +15,15 @@ RIPPLE_SKIP_S = 1.0       # the step at onset itself is not ripple
 EST_TOL = 0.05
 
 
-def _rms(v: np.ndarray) -> float | None:
-    return float(np.sqrt(np.mean(v**2))) if v.size else None
+def _rms(v: np.ndarray, w: np.ndarray | None = None) -> float | None:
+    """RMS of v; time-weighted by w (each sample's share of time) when the samples are
+    unevenly spaced, as telemetry logs are (a lockstep run slowed below real time is
+    sampled more densely)."""
+    if not v.size:
+        return None
+    if w is None:
+        return float(np.sqrt(np.mean(v**2)))
+    return float(np.sqrt(np.sum(w * v**2) / np.sum(w)))
 
 
 def _max(v: np.ndarray) -> float | None:
@@ -39,6 +46,7 @@ def summarize(*, t, pos, pos_ref, att, att_ref, rotor_speeds, onset, loss_est, c
               faulty_motor=None, true_loss=None, pos_fault_free=None, end_reason="") -> dict:
     """Summary dict from aligned time series (T,) / (T,3) / (T,4); onset None if fault-free."""
     err = np.linalg.norm(pos - pos_ref, axis=1)
+    wt = np.gradient(t) if t.size > 1 else np.ones_like(t)
     att_err = np.abs(att - att_ref)
     att_err[:, 2] = np.abs(np.angle(np.exp(1j * (att[:, 2] - att_ref[:, 2]))))
     before = t < onset if onset is not None else np.ones_like(t, bool)
@@ -48,7 +56,7 @@ def summarize(*, t, pos, pos_ref, att, att_ref, rotor_speeds, onset, loss_est, c
     if pos_fault_free is not None and onset is not None:
         n = min(len(pos_fault_free), len(pos))
         d = np.linalg.norm(pos[:n] - pos_fault_free[:n], axis=1)
-        dev = _rms(d[after[:n]])
+        dev = _rms(d[after[:n]], wt[:n][after[:n]])
     out = {
         "completed": bool(completed),
         "end_reason": end_reason,
@@ -56,8 +64,8 @@ def summarize(*, t, pos, pos_ref, att, att_ref, rotor_speeds, onset, loss_est, c
         "wall_time_s": float(wall_time_s),
         "real_time_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
         "tracking": {
-            "rms_pos_err_before_fault_m": _rms(err[before]),
-            "rms_pos_err_after_fault_m": _rms(err[after]),
+            "rms_pos_err_before_fault_m": _rms(err[before], wt[before]),
+            "rms_pos_err_after_fault_m": _rms(err[after], wt[after]),
             "max_pos_err_after_fault_m": _max(err[after]),
             "max_att_err_after_fault_rad": _max(att_err[settled].max(axis=1)) if settled.any() else None,
             "max_yaw_err_after_fault_rad": _max(att_err[settled, 2]),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,24 +51,36 @@ def _clock(lockstep: bool, speedup: float) -> list[str]:
     return ["--lockstep"] if lockstep else ["--speedup", repr(float(speedup))]
 
 
+def _popen(cmd: list[str], log: Path, cwd: Path | None) -> subprocess.Popen:
+    """Start cmd with its stderr in a file: a pipe nobody reads during a long run would
+    fill up (64 KiB) and freeze the process."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "w") as err:
+        proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err, text=True)
+    proc.log_path = log
+    return proc
+
+
 def start_autopilot(instance: int, port_map: dict, data_dir: Path, *, lockstep: bool = True,
                     speedup: float = 1.0, args=(), cwd: Path | None = None) -> subprocess.Popen:
     p = port_map
-    return subprocess.Popen(
+    return _popen(
         [sys.executable, "-m", "firmware_py.autopilot", "--instance", str(instance),
          *_clock(lockstep, speedup),
          "--gcs", f"127.0.0.1:{p['gcs']}", "--gcs-bind", f"127.0.0.1:{p['gcs_bind']}",
          "--api", f"127.0.0.1:{p['api']}", "--api-bind", f"127.0.0.1:{p['api_bind']}",
          "--hil-bind", f"127.0.0.1:{p['hil']}", "--data-dir", str(data_dir), *args],
-        cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        Path(data_dir).parent / f"{Path(data_dir).name}.autopilot.log", cwd)
 
 
 def start_sim(instance: int, port_map: dict, *, lockstep: bool = True, speedup: float = 1.0,
-              args=(), cwd: Path | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
+              args=(), cwd: Path | None = None, log: Path | None = None) -> subprocess.Popen:
+    if log is None:
+        log = Path(tempfile.mkdtemp(prefix="aftc-sim-")) / "sim.log"
+    return _popen(
         [sys.executable, "-m", "sim_bridge.sim_process", "--instance", str(instance),
          *_clock(lockstep, speedup), "--autopilot", f"127.0.0.1:{port_map['hil']}", *args],
-        cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        log, cwd)
 
 
 def start_vehicle(instance: int, *, data_dir: Path, lockstep: bool = True, speedup: float = 1.0,
@@ -76,8 +89,8 @@ def start_vehicle(instance: int, *, data_dir: Path, lockstep: bool = True, speed
     p = port_map or default_ports(instance)
     ap = start_autopilot(instance, p, data_dir, lockstep=lockstep, speedup=speedup,
                          args=autopilot_args, cwd=cwd)
-    sim = start_sim(instance, p, lockstep=lockstep, speedup=speedup, args=sim_args,
-                    cwd=cwd) if with_sim else None
+    sim = start_sim(instance, p, lockstep=lockstep, speedup=speedup, args=sim_args, cwd=cwd,
+                    log=Path(data_dir).parent / f"{Path(data_dir).name}.sim.log") if with_sim else None
     return VehicleProcesses(instance, ap, sim, p, data_dir)
 
 
@@ -86,12 +99,18 @@ def stop_process(proc: subprocess.Popen, grace_s: float = STOP_GRACE_S) -> tuple
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
     try:
-        _, err = proc.communicate(timeout=grace_s)
+        proc.wait(timeout=grace_s)
+        code = proc.returncode
     except subprocess.TimeoutExpired:
         proc.kill()
-        _, err = proc.communicate(timeout=5)
-        return -9, err or ""
-    return proc.returncode, err or ""
+        proc.wait(timeout=5)
+        code = -9
+    log = getattr(proc, "log_path", None)
+    try:
+        err = log.read_text(errors="replace") if log is not None else ""
+    except OSError:
+        err = ""
+    return code, err
 
 
 def early_failure(v: VehicleProcesses) -> str | None:

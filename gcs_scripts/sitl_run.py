@@ -13,8 +13,7 @@ it is sent right after arming with its onset as a delay.
 """
 from __future__ import annotations
 
-import json
-import math
+import os
 import shutil
 import sys
 import threading
@@ -28,7 +27,6 @@ from firmware_py.mavlink.dialect import aftc
 from gcs_scripts.command_client import run_command
 from gcs_scripts.connection import connect
 from gcs_scripts.processes import VehicleProcesses, default_ports, early_failure, start_vehicle
-from sim_bridge.faults import MotorFault
 
 HEARD_TIMEOUT_S = 30.0
 KIND_CODE = {"loe": aftc.AFTC_FAULT_TYPE_LOE, "off": aftc.AFTC_FAULT_TYPE_OFF,
@@ -202,6 +200,11 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
             shutil.rmtree(data, ignore_errors=True)      # a run starts from the declared defaults
             sim_args = ["--start", ",".join(str(float(c)) for c in sc.start)] if sc.start else []
             ap_args = [a for name, value in sc.params for a in ("--param", f"{name}={value}")]
+            if sc.lockstep and 2 * sc.instances > (os.cpu_count() or 1):
+                # more processes than cores: polling for the partner would take the core
+                # the partner needs, so wait in epoll
+                ap_args += ["--hil-poll-us", "0"]
+                sim_args = sim_args + ["--hil-poll-us", "0"]
             vehicles.append(start_vehicle(inst, data_dir=data, lockstep=sc.lockstep, speedup=sc.speedup,
                                           port_map=default_ports(inst), autopilot_args=ap_args,
                                           sim_args=sim_args))

@@ -32,7 +32,7 @@ import numpy as np
 
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
-from firmware_py.mavlink.udp import bound_socket, spin_receive
+from firmware_py.mavlink.udp import SPIN_S, bound_socket, spin_receive
 from sim_bridge.faults import MotorFault
 from sim_bridge.hil_server import HilServer
 from sim_bridge.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -123,6 +123,16 @@ def _airframe(text: str):
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def _poll_us(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and 0 <= v <= 100_000):
+        raise argparse.ArgumentTypeError("must be within [0, 100000] us")
+    return v
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="aftc-sim", description="Quadrotor plant simulator on the MAVLink HIL link.")
     p.add_argument("--instance", type=_instance, default=0, metavar="N",
@@ -147,6 +157,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, metavar="S", help="simulated seconds, then exit 0")
     p.add_argument("--airframe", type=_airframe, default="pelican",
                    help="airframe name or JSON file, the plant's truth (default pelican)")
+    p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
+                   help="lockstep: poll the socket this long after sending a state (0: never; "
+                        "use 0 when more SITL processes run than there are cores)")
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
     return p
 
@@ -162,6 +175,7 @@ class _Link(asyncio.DatagramProtocol):
         self.sleeping_until: float | None = None     # the timer task's deadline
         self.sock = None                              # raw socket for the lockstep fast path
         self.busy_s = 0.0                             # time spent answering (for the benchmark)
+        self.spin_s = SPIN_S
 
     def connection_made(self, transport) -> None:
         self.transport = transport
@@ -169,7 +183,7 @@ class _Link(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr) -> None:
         self._handle(data, addr)
         if self.server.lockstep and self.sock is not None:
-            spin_receive(self.sock, self._handle)
+            spin_receive(self.sock, self._handle, spin_s=self.spin_s)
 
     def _handle(self, data: bytes, addr) -> None:
         t0 = time.perf_counter()
@@ -212,7 +226,7 @@ async def _timer(server: HilServer, link: _Link) -> None:
 
 
 async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str, int],
-                 busy: list) -> str:
+                 busy: list, spin_s: float = SPIN_S) -> str:
     """Run until a signal or the duration; returns why it stopped (busy[0]: time answering)."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
@@ -222,7 +236,7 @@ async def _serve(server: HilServer, bind: tuple[str, int], autopilot: tuple[str,
     sock = bound_socket(bind)
     transport, link = await loop.create_datagram_endpoint(
         lambda: _Link(server, autopilot, stop), sock=sock)
-    link.sock = sock
+    link.sock, link.spin_s = sock, spin_s
     try:
         host, port = transport.get_extra_info("sockname")[:2]
         log.info("sysid %d, %s, %s:%d -> %s:%d", server.sysid,
@@ -255,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     Plant(args.airframe).step(np.zeros(4))
     busy: list = []
     try:
-        why = asyncio.run(_serve(server, args.bind, autopilot, busy))
+        why = asyncio.run(_serve(server, args.bind, autopilot, busy, args.hil_poll_us * 1e-6))
     except OSError as error:
         host, port = args.bind
         sys.stderr.write(f"aftc-sim: cannot open the HIL socket on {host}:{port}: {error.strerror}\n")

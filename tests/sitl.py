@@ -158,7 +158,7 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
     try:
         if s.recv("HEARTBEAT", timeout=20.0) is None:
             raise RuntimeError("no heartbeat from the autopilot: "
-                               + (ap.stderr.read() if ap.poll() is not None else "still running"))
+                               + (stop(ap)[1] if ap.poll() is not None else "still running"))
         if with_sim and s.recv("LOCAL_POSITION_NED", timeout=20.0) is None:
             raise RuntimeError("the autopilot reports no state from the plant")
         yield s

@@ -172,10 +172,9 @@ def _rms(t, err, lo, hi=math.inf):
 
     Weighted, because a log's samples are not evenly spaced in vehicle time: telemetry runs
     on the autopilot's link time, max(vehicle, wall) elapsed, so where a lockstep run is
-    slowed below real time (a loaded machine) the streams sample it more densely. The
-    summary's own RMS is a plain mean over the samples and moves with the machine's load
-    (the same lockstep flight: 5.74 mm after the fault unloaded, 5.27 mm under load;
-    weighted, 5.74 mm both); so the RMS figures are compared weighted.
+    slowed below real time (a loaded machine) the streams sample it more densely. A plain
+    mean moved with the machine's load (the same lockstep flight: 5.74 mm after the fault
+    unloaded, 5.27 mm under load; weighted, 5.74 mm both); metrics.summarize weights too.
     """
     w = np.gradient(t)
     sel = (t >= lo) & (t < hi)
@@ -212,9 +211,9 @@ def test_helix_figures_match_the_offline_analytic_helix(helix):
     sitl_err = np.linalg.norm(s.pos - s.pos_ref, axis=1)
     off_err = np.linalg.norm(rec.x[:, 0][:, [0, 2, 4]] - rec.ref[:, 0, :3], axis=1)
     onset = 40.0
-    # the summary's figures are those of the log's series (unweighted, see _rms)
-    assert st["rms_pos_err_after_fault_m"] == pytest.approx(
-        float(np.sqrt(np.mean(sitl_err[s.t >= onset] ** 2))), rel=1e-9)
+    # the summary's figures are those of the log's series, time-weighted (see _rms)
+    assert st["rms_pos_err_after_fault_m"] == pytest.approx(_rms(s.t, sitl_err, onset), rel=1e-9)
+    assert st["rms_pos_err_after_fault_m"] == pytest.approx(ot["rms_pos_err_after_fault_m"], rel=rel)
     assert _rms(rec.t, off_err, onset) == pytest.approx(ot["rms_pos_err_after_fault_m"], rel=1e-3)
 
     assert _rms(s.t, sitl_err, onset) == pytest.approx(ot["rms_pos_err_after_fault_m"], rel=rel)

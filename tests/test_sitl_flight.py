@@ -13,7 +13,6 @@ import re
 import time
 
 import numpy as np
-import pytest
 
 from firmware_py.core.trajectories import Square
 from firmware_py.mavlink.dialect import aftc

@@ -10,7 +10,7 @@ from firmware_py.mavlink import modes
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID
 from gcs_scripts.connection import connect
-from gcs_scripts.missions import helix_mission, square_mission
+from gcs_scripts.missions import square_mission
 from sitl import sitl
 
 
@@ -222,11 +222,10 @@ def test_reposition_change_speed_and_return_to_launch(tmp_path):
                                     int(round(lat * 1e7)), int(round(lon * 1e7)), 3.0)
         ack = s.recv("COMMAND_ACK", cond=lambda m: m.command == aftc.MAV_CMD_DO_REPOSITION)
         assert ack.result == aftc.MAV_RESULT_ACCEPTED
-        there = s.recv("LOCAL_POSITION_NED", timeout=40,
-                       cond=lambda m: math.hypot(m.x - 8.0, m.y - 6.0) < 0.1 and abs(m.z + 3.0) < 0.1)
+        there = s.recv("LOCAL_POSITION_NED", timeout=40,      # arrived and holding there
+                       cond=lambda m: math.hypot(m.x - 8.0, m.y - 6.0) < 0.1 and abs(m.z + 3.0) < 0.1
+                       and math.hypot(m.vx, m.vy) < 0.05)
         assert there is not None
-        fast = s.recv("LOCAL_POSITION_NED", timeout=5)
-        assert math.hypot(fast.vx, fast.vy) < 0.3               # arrived and holding
         assert s.command(aftc.MAV_CMD_NAV_RETURN_TO_LAUNCH) == aftc.MAV_RESULT_ACCEPTED
         hb = s.recv("HEARTBEAT", cond=lambda m: m.custom_mode == modes.custom_mode_of("rtl"))
         assert hb is not None

@@ -210,7 +210,9 @@ def test_recorder_keeps_the_exact_frames_received_and_sent(tmp_path):
         assert [r.frame for r in recs if r.link == tlog.LINK_RECEIVED] == frames     # not the bad CRC
         sent = [r for r in recs if r.link == tlog.LINK_SENT]
         assert len(sent) == 1 and rec.sent == 1 and rec.received == 6
-        assert conn.message_hooks == [] and conn.mav.send_callback is None       # detached
+        assert not any(isinstance(h, tlog.Recorder) or getattr(h, "__self__", None) is rec
+                       for h in conn.message_hooks)                                # detached
+        assert conn.mav.send_callback is None
     finally:
         tx.close()
         conn.close()
