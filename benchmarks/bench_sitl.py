@@ -200,8 +200,9 @@ def sleep_loop_baseline(seconds: float) -> dict:
             "lateness_ms": {"p50": float(p50), "p99": float(p99), "max": float(mx)}}
 
 
-def realtime(tmp: Path, seconds: float) -> dict:
-    with sitl(tmp, lockstep=False) as s:
+def realtime(tmp: Path, seconds: float, rt_priority: bool = False) -> dict:
+    flag = ("--rt-priority",) if rt_priority else ()
+    with sitl(tmp, lockstep=False, ap_args=flag, sim_args=flag) as s:
         s.heartbeat()
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 2.0) == 0
         end = time.monotonic() + seconds
@@ -239,6 +240,8 @@ def main(argv=None) -> int:
             print("bare sleep loop:", json.dumps(out["sleep_loop_baseline"]))
             out["realtime"] = realtime(Path(tmp) / "rt", args.realtime_s)
             print("real time:", json.dumps(out["realtime"]))
+            out["realtime_rt_priority"] = realtime(Path(tmp) / "rt2", args.realtime_s, rt_priority=True)
+            print("real time, --rt-priority:", json.dumps(out["realtime_rt_priority"]))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
     print(f"written {args.json}")

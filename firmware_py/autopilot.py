@@ -27,7 +27,7 @@ from firmware_py.frames import Home
 from firmware_py.mavlink import ports
 from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.mavlink.udp import SPIN_S, bound_socket, spin_receive
+from firmware_py.mavlink.udp import SPIN_S, bound_socket, set_realtime_priority, spin_receive
 from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
 from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
 
@@ -88,6 +88,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--hil-poll-us", type=float, default=SPIN_S * 1e6, metavar="US",
                    help="lockstep: poll the HIL socket this long after answering (0: never; "
                         "use 0 when more SITL processes run than there are cores)")
+    p.add_argument("--rt-priority", action="store_true",
+                   help="real time: run under SCHED_FIFO (as PX4 on Linux), if the OS allows it")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     add_param_arguments(p)
     args = p.parse_args(argv)
@@ -203,6 +205,8 @@ class Shell:
                              self.table, links, hil, loop.time(), time.time())
         node.vehicle.warm_up()             # compiled kernels loaded before the clock starts
         gc.freeze()                        # start-up objects out of the collector's way: shorter pauses
+        if self.args.rt_priority and not self.lockstep:
+            set_realtime_priority("aftc-autopilot")
         node.on_params_changed = self._save_params
         node.on_signing_key = self._save_key
         self.node = node

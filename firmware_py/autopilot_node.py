@@ -73,6 +73,16 @@ class _PendingPlantCommand:
     tries: int
 
 
+_TRUTH_ID = aftc.MAVLINK_MSG_ID_AFTC_PLANT_TRUTH
+
+
+def _is_plant_truth(frame: bytes, sysid: int) -> bool:
+    """One unsigned MAVLink 2 AFTC_PLANT_TRUTH frame from our plant (by its header alone)."""
+    return (len(frame) > 12 and frame[0] == 0xFD and frame[2] == 0 and len(frame) == frame[1] + 12
+            and frame[5] == sysid and frame[6] == hil.PLANT_COMPID
+            and frame[7] | frame[8] << 8 | frame[9] << 16 == _TRUTH_ID)
+
+
 class AutopilotNode:
     def __init__(self, cfg: NodeConfig, table: ParamTable, gcs_links: list[Link], hil_link: Link,
                  wall_now: float, unix_now: float):
@@ -209,6 +219,15 @@ class AutopilotNode:
             self.plant_addr = addr
             self.hil.stats.received += 1
             self._on_state(t_usec, x, wall)
+            return
+        if _is_plant_truth(data, self.cfg.sysid):
+            # relayed as it came, never decoded: the autopilot does not read the plant's truth
+            self.plant_addr = addr
+            self.stats["relayed"] += 1
+            for link in self.links:
+                frame = link.relay(data)
+                for dest in link.destinations(wall):
+                    self._out.append((link, frame, dest))
             return
         for msg in self.hil.receive(data, addr, wall):
             if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.cfg.sysid, hil.PLANT_COMPID):

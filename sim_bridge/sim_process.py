@@ -32,7 +32,7 @@ import numpy as np
 
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
-from firmware_py.mavlink.udp import SPIN_S, bound_socket, spin_receive
+from firmware_py.mavlink.udp import SPIN_S, bound_socket, set_realtime_priority, spin_receive
 from sim_bridge.faults import MotorFault
 from sim_bridge.hil_server import HilServer
 from sim_bridge.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -160,6 +160,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
                    help="lockstep: poll the socket this long after sending a state (0: never; "
                         "use 0 when more SITL processes run than there are cores)")
+    p.add_argument("--rt-priority", action="store_true",
+                   help="real time: run under SCHED_FIFO, if the OS allows it")
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
     return p
 
@@ -267,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     # Load the compiled kernel now, not on the first step (~0.4 s) with the clock running.
     Plant(args.airframe).step(np.zeros(4))
+    if args.rt_priority and not args.lockstep:
+        set_realtime_priority("aftc-sim")
     busy: list = []
     try:
         why = asyncio.run(_serve(server, args.bind, autopilot, busy, args.hil_poll_us * 1e-6))

@@ -28,6 +28,21 @@ def test_firmware_never_imports_the_plant():
     assert offenders == []
 
 
+def test_firmware_never_reads_the_plant_truth_message():
+    """AFTC_PLANT_TRUTH is relayed by its header alone: no firmware code names its fields,
+    constructs it or decodes it (the only mention is the id the relay recognises)."""
+    from firmware_py.mavlink.dialect import aftc
+    fields = set(aftc.MAVLink_aftc_plant_truth_message.fieldnames) - {"time_usec", "status"}
+    offenders = []
+    for py in FIRMWARE.rglob("*.py"):
+        if "dialect" in py.parts:
+            continue
+        for node in ast.walk(ast.parse(py.read_text())):
+            if isinstance(node, ast.Attribute) and (node.attr in fields or "plant_truth_message" in node.attr):
+                offenders.append(f"{py.name}:{node.lineno} .{node.attr}")
+    assert offenders == []
+
+
 def test_core_step_takes_no_fault_input():
     params = list(inspect.signature(FlightCore.step).parameters)
     assert params == ["self", "state", "X", "REF", "t", "W_out", "diag"]

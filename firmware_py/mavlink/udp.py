@@ -10,9 +10,13 @@ ground-station traffic, timers and signals are served every few milliseconds.
 """
 from __future__ import annotations
 
+import logging
+import os
 import socket
 import time
 from collections.abc import Callable
+
+RT_PRIORITY = 10          # SCHED_FIFO priority, low among real-time ones (kernel threads: 50)
 
 SPIN_S = 1e-3
 MAX_BURST = 40
@@ -50,3 +54,14 @@ def spin_receive(sock: socket.socket, handle: Callable[[bytes, tuple], None],
         handle(data, addr)
         handled += 1
     return handled
+
+
+def set_realtime_priority(name: str) -> bool:
+    """SCHED_FIFO for this process (real-time runs only: never with the lockstep poll, which
+    would then starve its partner). False, with a warning, where the OS refuses."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        return True
+    except (AttributeError, PermissionError, OSError) as err:
+        logging.getLogger(name).warning("real-time priority refused (%s); running without", err)
+        return False
