@@ -17,18 +17,10 @@ import os
 from pathlib import Path
 
 # Figure name suffix -> the FlightSeries fields of which at least one must hold data.
+from gcs_scripts.cmd_mission import _sysid   # the one definition of the --sysid type
+
 _NEEDS = {"controls": ("controls",), "rotors": ("rotor_speeds",),
           "fault_estimate": ("loss_est", "loss_true")}
-
-
-def _sysid(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"must be within 1..255: {text!r}")
-    return v
 
 
 def add_parser(sub) -> argparse.ArgumentParser:

@@ -29,6 +29,7 @@ from gcs_scripts.connection import connect
 from gcs_scripts.processes import VehicleProcesses, default_ports, early_failure, start_vehicle
 
 HEARD_TIMEOUT_S = 30.0
+PROGRESS_LINE_S = 2.0         # without a terminal, a progress line this often (wall s)
 KIND_CODE = {"loe": aftc.AFTC_FAULT_TYPE_LOE, "off": aftc.AFTC_FAULT_TYPE_OFF,
              "stuck": aftc.AFTC_FAULT_TYPE_STUCK}
 
@@ -209,6 +210,8 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
                                           port_map=default_ports(inst), autopilot_args=ap_args,
                                           sim_args=sim_args))
         threads = []
+        tty = sys.stderr.isatty()
+        next_line = 0.0
         for v, r in zip(vehicles, results):
             vdir = out / f"vehicle{v.sysid}"
 
@@ -229,10 +232,15 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
                 for t in threads:
                     t.join(timeout=0.5)
                 if show_progress and progress:
-                    sys.stderr.write("\r" + _progress_line(progress, sc.instances)[:200])
-                    sys.stderr.flush()
+                    line = _progress_line(progress, sc.instances)[:200]
+                    if tty:                      # redrawn in place
+                        sys.stderr.write("\r" + line)
+                        sys.stderr.flush()
+                    elif time.monotonic() >= next_line:   # a log: a line every few seconds
+                        sys.stderr.write(line + "\n")
+                        next_line = time.monotonic() + PROGRESS_LINE_S
         finally:                             # the next line (or "interrupted") on a line of its own
-            if show_progress and progress:
+            if show_progress and progress and tty:
                 sys.stderr.write("\n")
     finally:
         for v in vehicles:
