@@ -107,6 +107,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     down.add_argument("file", metavar="FILE")
     down.add_argument("--format", choices=["wpl", "plan"],
                       help="default from the suffix: .plan -> plan; .waypoints, .wpl, .txt, .mission -> wpl")
+    down.add_argument("--no-home-line", action="store_true",
+                      help="WPL without the home line 0 (MAVProxy's `wp load` uploads line 0 as an item)")
     _link_options(down)
 
     clr = sub.add_parser("clear", help="clear the vehicle's mission")
@@ -244,6 +246,8 @@ def _download(args) -> int:
     if fmt is None:
         raise UserError(f"cannot tell the format of {args.file} from its suffix: "
                         "give --format wpl or --format plan")
+    if args.no_home_line and fmt != "wpl":
+        raise UserError("--no-home-line is for WPL files (a .plan keeps its home apart)")
     with _Vehicle(args) as v:
         print(f"downloading the mission of vehicle {args.sysid} ...", end=" ", flush=True)
         outcome = v.transfer("download")
@@ -251,7 +255,9 @@ def _download(args) -> int:
             _fail(outcome)
         print(f"{len(outcome.items)} items")
         home = v.home()
-    if home is None:
+    if args.no_home_line:
+        home = None
+    elif home is None:
         home = Home()
         print(f"aftc: note: vehicle {args.sysid} sent no HOME_POSITION: the file's home is the "
               f"default ({home.lat_deg}, {home.lon_deg}, {home.alt_m} m)", file=sys.stderr)

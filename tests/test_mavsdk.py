@@ -117,14 +117,15 @@ class Tap:
                 continue
             except OSError:
                 return
-            with contextlib.suppress(OSError):
-                tx.sendto(data, dest)
+            # recorded before it is passed on: once MAVSDK has an answer, the log has it too
             for msgid, frame in _frames(data):
                 if msgid in _RECORDED_IDS:
                     with contextlib.suppress(Exception):
                         m = parser.decode(bytearray(frame))
                         with self._lock:
                             self.log.append((time.monotonic(), who, m))
+            with contextlib.suppress(OSError):
+                tx.sendto(data, dest)
 
     def sent(self, who: str, kind: str, since: float = 0.0, **fields) -> list:
         with self._lock:

@@ -237,6 +237,11 @@ def test_cli_upload_download_clear(vehicle, tmp_path, capsys):
         m = read_mission(tmp_path / name)
         assert m.home == Home()
         assert_same_items(m.items, want)
+    # for MAVProxy's `wp load`: no home line, line 0 is the first item
+    rc, out, err = aftc_mission(["download", str(tmp_path / "mp.txt"), "--no-home-line", *link], capsys)
+    assert rc == 0, err
+    assert (tmp_path / "mp.txt").read_text().splitlines()[1].split("\t")[3] == str(want[0].command)
+    assert_same_items(read_mission(tmp_path / "mp.txt", home_item=False).items, want)
     # a file back up (the helix, written by us), then clear
     write_mission(tmp_path / "helix.waypoints", helix_mission(duration_s=30.0))
     rc, out, err = aftc_mission(["upload", str(tmp_path / "helix.waypoints"), *link], capsys)
