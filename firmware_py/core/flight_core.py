@@ -60,7 +60,7 @@ class CoreState:
 
 
 @njit(cache=True)
-def _core_step(X, REF, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
+def _core_step(X, REF, t, dt, CP, af, poly, integ, v_est, e, x_prev, w_prev, started,
                f_filt, timers, isolated, fdi, W_out, diag):
     n = X.shape[0]
     ones = np.ones(4)
@@ -75,9 +75,10 @@ def _core_step(X, REF, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, sta
     w = np.empty(4)
     zref = np.empty(3)
     att = np.empty(3)
-    mode = int(cp[RECONF])
-    use_poly = cp[FDI_METHOD] == 1.0
     for i in range(n):
+        cp = CP[i]                         # each vehicle its own gains and settings
+        mode = int(cp[RECONF])
+        use_poly = cp[FDI_METHOD] == 1.0
         x = X[i]
         ref = REF[i]
         # 1. observer
@@ -125,18 +126,37 @@ def _core_step(X, REF, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, sta
 
 
 class FlightCore:
-    """The AFTC core for N vehicles sharing one configuration and airframe model."""
+    """The AFTC core for N vehicles of one airframe model: one configuration for all, or
+    one per vehicle (`FlightCore.batch`), e.g. the herd of a gain tuner."""
 
     def __init__(self, config: CoreConfig, airframe: Airframe, dt: float):
         self.config = config
         self.airframe = airframe
         self.dt = float(dt)
-        self.cp = config.vector()
+        self.CP = config.vector()[None, :]          # (1, NCP): broadcast to every vehicle
         self.af = airframe.vector()
         self.poly = config.poly_matrix()
 
+    @classmethod
+    def batch(cls, configs, airframe: Airframe, dt: float) -> "FlightCore":
+        """Vehicle i flies configs[i]. The polynomial map (if used) is configs[0]'s."""
+        configs = list(configs)
+        if not configs:
+            raise ValueError("a batch needs at least one configuration")
+        core = cls(configs[0], airframe, dt)
+        core.CP = np.array([c.vector() for c in configs])
+        return core
+
+    def _cp_for(self, n: int) -> np.ndarray:
+        if self.CP.shape[0] == n:
+            return self.CP
+        if self.CP.shape[0] == 1:
+            self.CP = np.repeat(self.CP, n, axis=0)
+            return self.CP
+        raise ValueError(f"{self.CP.shape[0]} configurations for {n} vehicles")
+
     def step(self, state: CoreState, X: np.ndarray, REF: np.ndarray, t: float,
              W_out: np.ndarray, diag: np.ndarray) -> None:
-        _core_step(X, REF, float(t), self.dt, self.cp, self.af, self.poly, state.integ,
+        _core_step(X, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly, state.integ,
                    state.v_est, state.e, state.x_prev, state.w_prev, state.started,
                    state.f_filt, state.timers, state.isolated, state.fdi, W_out, diag)
