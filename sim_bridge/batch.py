@@ -18,23 +18,10 @@ from firmware_py.core.flight_core import ND, CoreState, FlightCore
 from firmware_py.core.trajectories import make_trajectory
 from sim_bridge import dynamics
 from sim_bridge.faults import FaultSchedule
-from sim_bridge.offline import FlightRecord, SimConfig, initial_state
+from sim_bridge.offline import FlightRecord, SimConfig, failure, initial_state
 
 SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", "crash_speed_mps",
           "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad")
-
-
-def _why(x: np.ndarray, ref: np.ndarray, status: int, cfg: SimConfig) -> str:
-    """offline._failure's rule for one vehicle ('' if it can go on)."""
-    if status == dynamics.CRASHED:
-        return "crashed (hard ground impact)"
-    if not np.all(np.isfinite(x)):
-        return "diverged (non-finite state)"
-    if abs(x[6]) > cfg.diverge_angle_rad or abs(x[8]) > cfg.diverge_angle_rad:
-        return "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad
-    if np.hypot(np.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2]) > cfg.diverge_pos_m:
-        return "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m
-    return ""
 
 
 def simulate_batch(cfgs: Sequence[SimConfig]) -> list[FlightRecord]:
@@ -100,7 +87,7 @@ def simulate_batch(cfgs: Sequence[SimConfig]) -> list[FlightRecord]:
                       base.physics_substeps, base.crash_speed_mps, base.crash_angle_rad)
         if k % 25 == 0 or k == steps - 1:
             for i in np.flatnonzero(alive):
-                why = _why(X[i], REF[i], status[i], cfgs[i])
+                why = failure(X[i], REF[i], status[i], cfgs[i])
                 if why:
                     alive[i], k_end[i], reason[i] = False, k + 1, why
                     final[i] = (int(status[i]), cstate.fdi[i].copy(), cstate.isolated[i].copy(),

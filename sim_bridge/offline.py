@@ -146,7 +146,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
                       cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
         if k % 25 == 0 or k == steps - 1:
-            why = _failure(X, REF, status, cfg)
+            why = failure(X[0], REF[0], status[0], cfg)
             if why:
                 completed, reason, k_end = False, why, k + 1
                 break
@@ -159,16 +159,15 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
 
 
-def _failure(X, REF, status, cfg: SimConfig) -> str:
-    """Why vehicle 0 cannot go on ('' if it can)."""
-    x = X[0]
-    if status[0] == dynamics.CRASHED:
+def failure(x, ref, status: int, cfg: SimConfig) -> str:
+    """Why a vehicle (state x, reference ref) cannot go on ('' if it can)."""
+    if status == dynamics.CRASHED:
         return "crashed (hard ground impact)"
     if not np.all(np.isfinite(x)):
         return "diverged (non-finite state)"
     if abs(x[6]) > cfg.diverge_angle_rad or abs(x[8]) > cfg.diverge_angle_rad:
         return "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad
-    err = np.hypot(np.hypot(x[0] - REF[0, 0], x[2] - REF[0, 1]), x[4] - REF[0, 2])
+    err = np.hypot(np.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2])
     if err > cfg.diverge_pos_m:
         return "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m
     return ""
@@ -230,7 +229,7 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
             log_t[li] = k / cfg.control_hz
             li += 1
         if k % 25 == 0 or k == steps - 1:
-            why = _failure(X, REF, status, cfg)
+            why = failure(X[0], REF[0], status[0], cfg)
             if why:
                 completed, reason, k_end = False, why, k + 1
                 break
