@@ -7,34 +7,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
 from firmware_py.files import write_atomic
+from gcs_scripts.arg_types import number, positive
 
 
 class UserError(Exception):
     """A mistake in what the user asked for; printed as one line."""
-
-
-def _finite(kind):
-    def conv(text: str):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if isinstance(v, float) and not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
-        return v
-    return conv
-
-
-def _positive(text: str) -> float:
-    v = _finite(float)(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return v
 
 
 def _fault(text: str):
@@ -48,7 +29,7 @@ def _fault(text: str):
 def add_flight_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that flies the offline closed loop."""
     p.add_argument("--trajectory", choices=["helix", "square", "hover"], default="helix")
-    p.add_argument("--duration", type=_positive, default=100.0, metavar="S",
+    p.add_argument("--duration", type=positive, default=100.0, metavar="S",
                    help="flight time in seconds (default 100)")
     p.add_argument("--fault", type=_fault, action="append", default=[], metavar="MOTOR:LOSS@T",
                    help="plant fault, e.g. 1:0.55@40 (loss 0-1 or 55%%; append :off or :stuck); repeatable")
@@ -59,9 +40,9 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
                    help="loss estimator: direct inversion (default) or the paper's polynomial")
     p.add_argument("--paper-position-loop", action="store_true",
                    help="eq (37) as printed: PD without reference feed-forward")
-    p.add_argument("--control-hz", type=_positive, default=500.0)
+    p.add_argument("--control-hz", type=positive, default=500.0)
     p.add_argument("--physics-substeps", type=int, default=2, help="RK4 steps per control period")
-    p.add_argument("--motor-tau", type=_finite(float), default=0.0, metavar="S",
+    p.add_argument("--motor-tau", type=number, default=0.0, metavar="S",
                    help="first-order motor time constant in the plant (0: ideal motors)")
 
 
@@ -147,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="fit the paper's polynomial map from observer injection to loss",
                        description="Flies hover with known injected faults per motor and fits loss = p(v_eq).")
     p.add_argument("--out", metavar="PATH", help="where to write the calibration JSON (default: the bundled file)")
-    p.add_argument("--step", type=_positive, default=0.05, help="loss step of the calibration grid")
+    p.add_argument("--step", type=positive, default=0.05, help="loss step of the calibration grid")
     p.set_defaults(func=cmd_calibrate)
 
     from gcs_scripts import cmd_fault, cmd_fly, cmd_mission, cmd_plot, cmd_sitl

@@ -26,7 +26,7 @@ import math
 import sys
 import time
 
-from gcs_scripts.cmd_mission import _number
+from gcs_scripts.arg_types import number as _number, positive as _positive
 from gcs_scripts.cmd_fly import LINK_LOST_S, VEHICLE_WAIT_S, VehicleLink, command_name, link_options
 
 KINDS = ("loe", "off", "stuck")
@@ -68,13 +68,6 @@ def _delay(text: str) -> float:
     return v
 
 
-def _duration(text: str) -> float:
-    v = _number(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return v
-
-
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add `fault` and its actions to the `aftc` sub-command parsers; sets func=run."""
     p = subparsers.add_parser("fault", help="inject, clear or watch motor faults at run time",
@@ -107,7 +100,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                                    "motor, detection, isolated motors, reconfiguration; and the vehicle's "
                                    "and the plant's STATUSTEXTs. Falls back to NAMED_VALUE_FLOAT FLOSS1..4 "
                                    "on a vehicle without AFTC_FAULT_STATUS.")
-    w.add_argument("--duration", type=_duration, metavar="S", help="stop after S s (default: at Ctrl-C)")
+    w.add_argument("--duration", type=_positive, metavar="S", help="stop after S s (default: at Ctrl-C)")
     link_options(w, VEHICLE_WAIT_S, TIMEOUT_HELP)
     w.set_defaults(fault_parser=w)
     p.set_defaults(func=run)

@@ -38,8 +38,8 @@ import sys
 import time
 from collections.abc import Callable
 
-from gcs_scripts.cmd_mission import (DEFAULT_CONNECT, FILE_OPTIONS, HELIX_OPTIONS, HOME_WAIT_S,
-                                     SQUARE_OPTIONS, _number, _positive, _sysid)
+from gcs_scripts.arg_types import number as _number, positive as _positive, sysid as _sysid
+from gcs_scripts.cmd_mission import DEFAULT_CONNECT, FILE_OPTIONS, HELIX_OPTIONS, HOME_WAIT_S, SQUARE_OPTIONS
 
 VEHICLE_WAIT_S = 10.0        # the longest wait for a first heartbeat
 LINK_LOST_S = 5.0            # no vehicle heartbeat for this long: the link is lost

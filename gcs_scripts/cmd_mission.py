@@ -13,6 +13,9 @@ import math
 import sys
 from pathlib import Path
 
+from gcs_scripts.arg_types import non_negative as _non_negative, number as _number
+from gcs_scripts.arg_types import positive as _positive, sysid as _sysid
+
 DEFAULT_CONNECT = "udpin:127.0.0.1:14550"
 BUILTIN = ("helix", "square")
 HELIX_OPTIONS = {"center": "--center", "radius": "--radius", "rate": "--rate", "climb": "--climb",
@@ -22,45 +25,11 @@ FILE_OPTIONS = {"home_line": "--home-line"}
 HOME_WAIT_S = 3.0
 
 
-def _number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
-    return v
-
-
-def _positive(text: str) -> float:
-    v = _number(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return v
-
-
-def _non_negative(text: str) -> float:
-    v = _number(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return v
-
-
 def _pair(text: str) -> tuple[float, float]:
     parts = text.split(",")
     if len(parts) != 2:
         raise argparse.ArgumentTypeError(f"expected X,Y (east,north metres), got {text!r}")
     return _number(parts[0]), _number(parts[1])
-
-
-def _sysid(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"must be within 1..255: {text!r}")
-    return v
 
 
 def _link_options(p: argparse.ArgumentParser) -> None:

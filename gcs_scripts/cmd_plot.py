@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 
 # Figure name suffix -> the FlightSeries fields of which at least one must hold data.
-from gcs_scripts.cmd_mission import _sysid   # the one definition of the --sysid type
+from gcs_scripts.arg_types import sysid as _sysid
 
 _NEEDS = {"controls": ("controls",), "rotors": ("rotor_speeds",),
           "fault_estimate": ("loss_est", "loss_true")}
