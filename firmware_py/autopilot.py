@@ -27,7 +27,7 @@ from firmware_py.frames import Home
 from firmware_py.mavlink import ports
 from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.mavlink.udp import SPIN_S, bound_socket, set_realtime_priority, spin_receive
+from firmware_py.mavlink.udp import add_hil_options, bound_socket, set_realtime_priority, spin_receive
 from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
 from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
 
@@ -85,11 +85,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--data-dir", help="where parameters and the signing key persist "
                                       "(default ~/.local/state/aftc-sitl/instance-N)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
-    p.add_argument("--hil-poll-us", type=float, default=SPIN_S * 1e6, metavar="US",
-                   help="lockstep: poll the HIL socket this long after answering (0: never; "
-                        "use 0 when more SITL processes run than there are cores)")
-    p.add_argument("--rt-priority", action="store_true",
-                   help="real time: run under SCHED_FIFO (as PX4 on Linux), if the OS allows it")
+    add_hil_options(p)
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     add_param_arguments(p)
     args = p.parse_args(argv)
@@ -98,8 +94,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error(f"--instance must be within 0..{ports.MAX_INSTANCE}")
     if not (math.isfinite(args.speedup) and 0.01 <= args.speedup <= 100):
         p.error("--speedup must be within [0.01, 100]")
-    if not (math.isfinite(args.hil_poll_us) and 0 <= args.hil_poll_us <= 100_000):
-        p.error("--hil-poll-us must be within [0, 100000]")
     return args
 
 

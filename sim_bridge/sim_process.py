@@ -32,7 +32,7 @@ import numpy as np
 
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
-from firmware_py.mavlink.udp import SPIN_S, bound_socket, set_realtime_priority, spin_receive
+from firmware_py.mavlink.udp import SPIN_S, add_hil_options, bound_socket, set_realtime_priority, spin_receive
 from sim_bridge.faults import MotorFault
 from sim_bridge.hil_server import HilServer
 from sim_bridge.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -123,16 +123,6 @@ def _airframe(text: str):
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def _poll_us(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and 0 <= v <= 100_000):
-        raise argparse.ArgumentTypeError("must be within [0, 100000] us")
-    return v
-
-
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="aftc-sim", description="Quadrotor plant simulator on the MAVLink HIL link.")
     p.add_argument("--instance", type=_instance, default=0, metavar="N",
@@ -157,11 +147,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, metavar="S", help="simulated seconds, then exit 0")
     p.add_argument("--airframe", type=_airframe, default="pelican",
                    help="airframe name or JSON file, the plant's truth (default pelican)")
-    p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
-                   help="lockstep: poll the socket this long after sending a state (0: never; "
-                        "use 0 when more SITL processes run than there are cores)")
-    p.add_argument("--rt-priority", action="store_true",
-                   help="real time: run under SCHED_FIFO, if the OS allows it")
+    add_hil_options(p)
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
     return p
 

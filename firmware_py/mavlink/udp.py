@@ -10,7 +10,9 @@ ground-station traffic, timers and signals are served every few milliseconds.
 """
 from __future__ import annotations
 
+import argparse
 import logging
+import math
 import os
 import socket
 import time
@@ -65,3 +67,22 @@ def set_realtime_priority(name: str) -> bool:
     except (AttributeError, PermissionError, OSError) as err:
         logging.getLogger(name).warning("real-time priority refused (%s); running without", err)
         return False
+
+
+def _poll_us(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and 0 <= v <= 100_000):
+        raise argparse.ArgumentTypeError("must be within [0, 100000] us")
+    return v
+
+
+def add_hil_options(p: argparse.ArgumentParser) -> None:
+    """The HIL-link timing options both process shells take (--hil-poll-us, --rt-priority)."""
+    p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
+                   help="lockstep: poll the HIL socket this long after sending (0: never; "
+                        "use 0 when more SITL processes run than there are cores)")
+    p.add_argument("--rt-priority", action="store_true",
+                   help="real time: run under SCHED_FIFO (as PX4 on Linux), if the OS allows it")
