@@ -22,7 +22,7 @@ from firmware_py.parameters import PARAMS, values_from_core
 from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge import dynamics
 from sim_bridge.faults import FaultSchedule, MotorFault
-from sim_bridge.plant import Plant
+from sim_bridge.plant import Plant, noise_std
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,11 @@ class SimConfig:
     params: tuple = ()                        # ((NAME, value), ...)
     start: tuple | None = None                # (x, y, z, psi) initial pose; None: ref start
     home: Home = field(default_factory=Home)
+    # Sensor noise (plant.noise_std groups pos, vel, att, rate; SI std), drawn as the Plant
+    # draws it: one standard_normal(12) per period from default_rng(noise_seed). A fault-free
+    # twin gets the same draws, so the two differ by the fault alone.
+    noise: tuple = (0.0, 0.0, 0.0, 0.0)
+    noise_seed: int = 0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
@@ -59,6 +64,17 @@ class SimConfig:
         ratio = self.control_hz / self.log_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError("log rate must divide the control rate")
+        if len(self.noise) != 4:
+            raise ValueError("noise is four std values: pos, vel, att, rate")
+        noise_std(*self.noise)                         # raises on a bad value
+        if int(self.noise_seed) != self.noise_seed or self.noise_seed < 0:
+            raise ValueError("noise seed must be an integer >= 0")
+
+    @property
+    def noise_vector(self) -> np.ndarray | None:
+        """Per-component std (12), or None without noise."""
+        std = noise_std(*self.noise)
+        return std if np.any(std > 0) else None
 
     @property
     def n_vehicles(self) -> int:
@@ -128,12 +144,14 @@ def simulate(cfg: SimConfig) -> FlightRecord:
     log_d = np.empty((nlog, n, ND))
     log_eff = np.empty((nlog, n, 4))
 
+    std = cfg.noise_vector
+    rng = np.random.default_rng(cfg.noise_seed)
     completed, reason, k_end, li = True, "duration reached", steps, 0
     for k in range(steps):
         t = k * dt
         faults.apply(t, W)
         REF[:] = ref_all[k]
-        core.step(cstate, X, REF, t, W_cmd, diag)
+        core.step(cstate, X if std is None else X + std * rng.standard_normal(12), REF, t, W_cmd, diag)
         if k % every == 0:
             log_t[li] = t
             log_x[li] = X
@@ -191,7 +209,8 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
     period_usec = int(round(1e6 / cfg.control_hz))
     x0 = initial_state_at(cfg.start)
     plants = [Plant(cfg.airframe, x0=x0, period_usec=period_usec, substeps=cfg.physics_substeps,
-                    faults=cfg.faults if i == 0 else (), crash_speed_mps=cfg.crash_speed_mps,
+                    faults=cfg.faults if i == 0 else (), noise=cfg.noise_vector, noise_seed=cfg.noise_seed,
+                    crash_speed_mps=cfg.crash_speed_mps,
                     crash_angle_rad=cfg.crash_angle_rad) for i in range(n)]
     vehicles = [Vehicle(vcfg) for _ in range(n)]
     for v, p in zip(vehicles, plants):
