@@ -68,6 +68,36 @@ def _ground_contact(x, w, eff, af, crash_speed, crash_angle):
 
 
 @njit(cache=True)
+def scratch():
+    """Work arrays of one vehicle's step: k1..k4, tmp (12 each), w (4)."""
+    return np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(4)
+
+
+@njit(cache=True)
+def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed,
+                 crash_angle, scr):
+    """Vehicle i of `step`'s arrays over dt (see `step`)."""
+    if status[i] == CRASHED:
+        return
+    k1, k2, k3, k4, tmp, w = scr
+    h = dt / substeps
+    wmax = af[WMAX]
+    tau = af[TAU]
+    alpha = math.exp(-h / tau) if tau > 0.0 else 0.0
+    for _ in range(substeps):
+        for j in range(4):
+            c = min(max(W_cmd[i, j], 0.0), wmax)
+            W[i, j] = c + alpha * (W[i, j] - c)
+            if STUCK[i, j]:
+                W[i, j] = STUCK_W[i, j]
+            w[j] = W[i, j]
+        _rk4(X[i], w, EFF[i], af, h, k1, k2, k3, k4, tmp)
+        status[i] = _ground_contact(X[i], w, EFF[i], af, crash_speed, crash_angle)
+        if status[i] == CRASHED:
+            break
+
+
+@njit(cache=True)
 def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed, crash_angle):
     """Advance N vehicles by dt with `substeps` RK4 steps, rotor commands held (ZOH).
 
@@ -76,28 +106,7 @@ def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed
     clipped to [0, omega_max]; with motor_tau > 0 each rotor follows its command
     as a first-order lag (exact over each substep); a stuck rotor keeps STUCK_W.
     """
-    n = X.shape[0]
-    h = dt / substeps
-    wmax = af[WMAX]
-    tau = af[TAU]
-    alpha = math.exp(-h / tau) if tau > 0.0 else 0.0
-    k1 = np.empty(NX)
-    k2 = np.empty(NX)
-    k3 = np.empty(NX)
-    k4 = np.empty(NX)
-    tmp = np.empty(NX)
-    w = np.empty(4)
-    for i in range(n):
-        if status[i] == CRASHED:
-            continue
-        for _ in range(substeps):
-            for j in range(4):
-                c = min(max(W_cmd[i, j], 0.0), wmax)
-                W[i, j] = c + alpha * (W[i, j] - c)
-                if STUCK[i, j]:
-                    W[i, j] = STUCK_W[i, j]
-                w[j] = W[i, j]
-            _rk4(X[i], w, EFF[i], af, h, k1, k2, k3, k4, tmp)
-            status[i] = _ground_contact(X[i], w, EFF[i], af, crash_speed, crash_angle)
-            if status[i] == CRASHED:
-                break
+    scr = scratch()
+    for i in range(X.shape[0]):
+        step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed,
+                     crash_angle, scr)

@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 FAULT_KINDS = ("loe", "off", "stuck")
 _SPEC = re.compile(r"^\s*(\d+)\s*:\s*([^@]+?)\s*(?:@\s*(.+?))?\s*(?::(loe|off|stuck))?\s*$")
@@ -60,31 +61,57 @@ class MotorFault:
 
 
 class FaultSchedule:
-    """Per-vehicle fault lists turned into the plant's EFF/STUCK arrays over time."""
+    """Per-vehicle fault lists turned into the plant's EFF/STUCK arrays over time.
+
+    The lists are held as arrays (vehicle, fault in onset order) so the batch simulator's
+    compiled loop applies them with the same `apply_due` as this class."""
 
     def __init__(self, faults_per_vehicle: list[list[MotorFault]]):
         self.faults = [sorted(fs, key=lambda f: f.onset_s) for fs in faults_per_vehicle]
         n = len(self.faults)
+        mf = max([1] + [len(fs) for fs in self.faults])
+        self.onset = np.full((n, mf), np.inf)
+        self.motor = np.zeros((n, mf), dtype=np.int64)        # 0-based
+        self.is_stuck = np.zeros((n, mf), dtype=np.bool_)
+        self.effectiveness = np.ones((n, mf))
+        for i, fs in enumerate(self.faults):
+            for j, f in enumerate(fs):
+                self.onset[i, j], self.motor[i, j] = f.onset_s, f.motor - 1
+                self.is_stuck[i, j], self.effectiveness[i, j] = f.kind == "stuck", f.effectiveness
+        self.count = np.array([len(fs) for fs in self.faults], dtype=np.int64)
+        self.next = np.zeros(n, dtype=np.int64)
         self.eff = np.ones((n, 4))
         self.stuck = np.zeros((n, 4), dtype=np.bool_)
         self.stuck_w = np.zeros((n, 4))
-        self._next = [0] * n
+
+    @property
+    def arrays(self) -> tuple:
+        """What `apply_due` takes after (i, t, W)."""
+        return (self.onset, self.motor, self.is_stuck, self.effectiveness, self.count, self.next,
+                self.eff, self.stuck, self.stuck_w)
 
     def apply(self, t: float, W: np.ndarray) -> bool:
         """Activate faults whose onset has come (t in s). Returns True if anything changed."""
         changed = False
-        eps = 1e-9
-        for i, fs in enumerate(self.faults):
-            while self._next[i] < len(fs) and fs[self._next[i]].onset_s <= t + eps:
-                f = fs[self._next[i]]
-                j = f.motor - 1
-                if f.kind == "stuck":
-                    self.stuck[i, j] = True
-                    self.stuck_w[i, j] = W[i, j]
-                    self.eff[i, j] = 1.0
-                else:
-                    self.stuck[i, j] = False
-                    self.eff[i, j] = f.effectiveness
-                self._next[i] += 1
-                changed = True
+        for i in range(len(self.faults)):
+            changed |= apply_due(i, float(t), W, *self.arrays)
         return changed
+
+
+@njit(cache=True)
+def apply_due(i, t, W, onset, motor, is_stuck, effectiveness, count, nxt, eff, stuck, stuck_w):
+    """Vehicle i's faults due at t (1 ns tolerance): a stuck rotor keeps its speed W now."""
+    changed = False
+    while nxt[i] < count[i] and onset[i, nxt[i]] <= t + 1e-9:
+        k = nxt[i]
+        j = motor[i, k]
+        if is_stuck[i, k]:
+            stuck[i, j] = True
+            stuck_w[i, j] = W[i, j]
+            eff[i, j] = 1.0
+        else:
+            stuck[i, j] = False
+            eff[i, j] = effectiveness[i, k]
+        nxt[i] += 1
+        changed = True
+    return changed

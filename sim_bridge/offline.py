@@ -7,10 +7,12 @@ only. Whenever faults are given, the same flight without them is flown alongside
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
@@ -21,8 +23,11 @@ from firmware_py.mavlink.params import ParamTable
 from firmware_py.parameters import PARAMS, values_from_core
 from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge import dynamics
+from sim_bridge.dynamics import CRASHED
 from sim_bridge.faults import FaultSchedule, MotorFault
 from sim_bridge.plant import Plant, noise_std
+
+CHECK_EVERY = 25           # periods between divergence checks
 
 
 @dataclass(frozen=True)
@@ -163,7 +168,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
             li += 1
         dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
                       cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
-        if k % 25 == 0 or k == steps - 1:
+        if k % CHECK_EVERY == 0 or k == steps - 1:
             why = failure(X[0], REF[0], status[0], cfg)
             if why:
                 completed, reason, k_end = False, why, k + 1
@@ -177,18 +182,34 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
 
 
+# Why a flight ended early: failure_code's answers, failure's words.
+FAIL_NONE, FAIL_CRASHED, FAIL_NON_FINITE, FAIL_ATTITUDE, FAIL_POSITION = range(5)
+
+
+@njit(cache=True)
+def failure_code(x, ref, status, diverge_angle, diverge_pos):
+    """The one divergence rule, compiled for the batch simulator's loop: FAIL_* (0: fly on)."""
+    if status == CRASHED:
+        return FAIL_CRASHED
+    for j in range(12):
+        if not math.isfinite(x[j]):
+            return FAIL_NON_FINITE
+    if abs(x[6]) > diverge_angle or abs(x[8]) > diverge_angle:
+        return FAIL_ATTITUDE
+    if math.hypot(math.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2]) > diverge_pos:
+        return FAIL_POSITION
+    return FAIL_NONE
+
+
+def failure_text(code: int, cfg: SimConfig) -> str:
+    return ("", "crashed (hard ground impact)", "diverged (non-finite state)",
+            "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad,
+            "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m)[code]
+
+
 def failure(x, ref, status: int, cfg: SimConfig) -> str:
     """Why a vehicle (state x, reference ref) cannot go on ('' if it can)."""
-    if status == dynamics.CRASHED:
-        return "crashed (hard ground impact)"
-    if not np.all(np.isfinite(x)):
-        return "diverged (non-finite state)"
-    if abs(x[6]) > cfg.diverge_angle_rad or abs(x[8]) > cfg.diverge_angle_rad:
-        return "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad
-    err = np.hypot(np.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2])
-    if err > cfg.diverge_pos_m:
-        return "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m
-    return ""
+    return failure_text(failure_code(x, ref, int(status), cfg.diverge_angle_rad, cfg.diverge_pos_m), cfg)
 
 
 def autopilot_table(cfg: SimConfig) -> ParamTable:
@@ -247,7 +268,7 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
         if k % every == 0:
             log_t[li] = k / cfg.control_hz
             li += 1
-        if k % 25 == 0 or k == steps - 1:
+        if k % CHECK_EVERY == 0 or k == steps - 1:
             why = failure(X[0], REF[0], status[0], cfg)
             if why:
                 completed, reason, k_end = False, why, k + 1

@@ -60,3 +60,26 @@ def test_a_batch_shares_the_loop_settings():
         simulate_batch([SimConfig(duration_s=1.0), SimConfig(duration_s=2.0)])
     with pytest.raises(ValueError, match="empty"):
         simulate_batch([])
+
+
+def test_noise_stuck_rotors_and_failures_are_each_members_own():
+    noise = (0.01, 0.02, 0.002, 0.01)
+    cfgs = [
+        SimConfig(trajectory="helix", duration_s=8.0, faults=(MotorFault.parse("2:0.4@3"),),
+                  noise=noise, noise_seed=7),
+        SimConfig(trajectory="helix", duration_s=8.0, faults=(MotorFault.parse("2:0.4@3"),),
+                  noise=noise, noise_seed=8),
+        SimConfig(trajectory="hover", duration_s=8.0, faults=(MotorFault.parse("1:1@2:off"),),
+                  core=DEFAULT.with_(reconfig="none")),
+        SimConfig(trajectory="square", duration_s=8.0, faults=(MotorFault.parse("4:0@3:stuck"),)),
+    ]
+    seen = []
+    batch = simulate_batch(cfgs, progress=lambda t, flying: seen.append((t, flying)))
+    for cfg, rec in zip(cfgs, batch):
+        _same(rec, simulate(replace(cfg, fault_free_companion=False)))
+    assert not np.allclose(batch[0].x, batch[1].x)                     # seeds draw their own noise
+    assert not batch[2].completed and batch[2].sim_time_s < 8.0        # motor off, no reconfiguration
+    assert batch[2].t.size < batch[0].t.size
+    assert batch[0].completed and batch[1].completed
+    assert [t for t, _ in seen] == pytest.approx([2.0, 4.0, 6.0, 8.0])
+    assert seen[-1][1] == 2                                            # the stuck rotor too ended early

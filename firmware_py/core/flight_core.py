@@ -60,69 +60,70 @@ class CoreState:
 
 
 @njit(cache=True)
+def scratch():
+    """Work arrays of one vehicle's period (allocated once per caller, not per period)."""
+    return (np.ones(4), np.empty(12), np.empty(12), np.empty(6), np.empty(4), np.empty(4),
+            np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3))
+
+
+@njit(cache=True)
+def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
+                 f_filt, timers, isolated, fdi, W_out, diag, scr):
+    """One period of vehicle i: measured state x (12) and reference ref (11) in, W_out[i] out.
+    The state arrays are the batch's (N, ...); cp is this vehicle's configuration vector."""
+    ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
+    mode = int(cp[RECONF])
+    # 1. observer
+    if started[i]:
+        observer_update(x_prev[i], x, w_prev[i], v_est[i], e[i], cp, af, dt, ones, a0, a1, inj)
+    else:
+        for j in range(6):
+            v_est[i, j] = x[2 * j + 1]
+            e[i, j] = 0.0
+        started[i] = True
+    injection(e[i], cp, inj)
+    # 2. FDI
+    if cp[FDI_METHOD] == 1.0:
+        loss_by_polynomial(inj, poly, f_raw)
+    else:
+        loss_by_inversion(inj, x, w_prev[i], af, f_raw)
+    fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app)
+    # 3. control
+    phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
+    att[0] = phi_d
+    att[1] = theta_d
+    att[2] = psi_d
+    zref[0] = ref[2]
+    zref[1] = ref[5]
+    zref[2] = ref[8]
+    # Integrators frozen while resting on the ground with nowhere to go.
+    integrate = x[4] > 0.02 or ref[2] > 0.02
+    smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
+    motor_gains(f_app, mode, gains)
+    allocate(u, gains, af, w)
+    for j in range(4):
+        W_out[i, j] = w[j]
+        w_prev[i, j] = w[j]
+        diag[i, D_U + j] = u[j]
+        diag[i, D_FRAW + j] = f_raw[j]
+        diag[i, D_FAPP + j] = f_app[j]
+        diag[i, D_S + j] = s[j]
+        diag[i, D_FFILT + j] = f_filt[i, j]
+    for j in range(3):
+        diag[i, D_ATT + j] = att[j]
+    for j in range(6):
+        diag[i, D_INJ + j] = inj[j]
+    for j in range(12):
+        x_prev[i, j] = x[j]
+
+
+@njit(cache=True)
 def _core_step(X, REF, t, dt, CP, af, poly, integ, v_est, e, x_prev, w_prev, started,
                f_filt, timers, isolated, fdi, W_out, diag):
-    n = X.shape[0]
-    ones = np.ones(4)
-    a0 = np.empty(12)
-    a1 = np.empty(12)
-    inj = np.empty(6)
-    f_raw = np.empty(4)
-    f_app = np.empty(4)
-    gains = np.empty(4)
-    u = np.empty(4)
-    s = np.empty(4)
-    w = np.empty(4)
-    zref = np.empty(3)
-    att = np.empty(3)
-    for i in range(n):
-        cp = CP[i]                         # each vehicle its own gains and settings
-        mode = int(cp[RECONF])
-        use_poly = cp[FDI_METHOD] == 1.0
-        x = X[i]
-        ref = REF[i]
-        # 1. observer
-        if started[i]:
-            observer_update(x_prev[i], x, w_prev[i], v_est[i], e[i], cp, af, dt, ones, a0, a1, inj)
-        else:
-            for j in range(6):
-                v_est[i, j] = x[2 * j + 1]
-                e[i, j] = 0.0
-            started[i] = True
-        injection(e[i], cp, inj)
-        # 2. FDI
-        if use_poly:
-            loss_by_polynomial(inj, poly, f_raw)
-        else:
-            loss_by_inversion(inj, x, w_prev[i], af, f_raw)
-        fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app)
-        # 3. control
-        phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
-        att[0] = phi_d
-        att[1] = theta_d
-        att[2] = psi_d
-        zref[0] = ref[2]
-        zref[1] = ref[5]
-        zref[2] = ref[8]
-        # Integrators frozen while resting on the ground with nowhere to go.
-        integrate = x[4] > 0.02 or ref[2] > 0.02
-        smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
-        motor_gains(f_app, mode, gains)
-        allocate(u, gains, af, w)
-        for j in range(4):
-            W_out[i, j] = w[j]
-            w_prev[i, j] = w[j]
-            diag[i, D_U + j] = u[j]
-            diag[i, D_FRAW + j] = f_raw[j]
-            diag[i, D_FAPP + j] = f_app[j]
-            diag[i, D_S + j] = s[j]
-            diag[i, D_FFILT + j] = f_filt[i, j]
-        for j in range(3):
-            diag[i, D_ATT + j] = att[j]
-        for j in range(6):
-            diag[i, D_INJ + j] = inj[j]
-        for j in range(12):
-            x_prev[i, j] = x[j]
+    scr = scratch()
+    for i in range(X.shape[0]):            # each vehicle its own gains and settings
+        core_vehicle(i, X[i], REF[i], t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
+                     started, f_filt, timers, isolated, fdi, W_out, diag, scr)
 
 
 class FlightCore:
