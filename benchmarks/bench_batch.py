@@ -1,0 +1,127 @@
+"""Batch simulator throughput: vehicle-steps per second and peak memory against batch size.
+
+Each size runs in a fresh process (so its peak resident memory is its own): a mixed herd
+flying the helix, each vehicle with its own loss of one motor (motor 1-4, 10-60 %) at 1 s,
+500 Hz control, RK4 at 1 kHz, logged at LOG_HZ. Throughput is vehicles x periods / wall
+time of simulate_batch (best of 3, kernels compiled beforehand); the figure plots it.
+
+Run: make bench  (or .venv/bin/python benchmarks/bench_batch.py [--sizes 1,10,...] [--plot PNG])
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SIZES = (1, 10, 100, 1000, 10000)
+PERIODS = 2_000_000          # vehicle-periods per measurement, at least 1 s of flight each
+LOG_HZ = (50.0, 250.0)       # a campaign's log rate and the offline runner's default
+
+
+def _configs(n: int, duration: float, log_hz: float):
+    from sim_bridge.faults import MotorFault
+    from sim_bridge.offline import SimConfig
+    return [SimConfig(trajectory="helix", duration_s=duration, log_hz=log_hz,
+                      faults=(MotorFault(1 + i % 4, 0.1 + 0.5 * (i % 6) / 5, 1.0),)) for i in range(n)]
+
+
+def one(n: int, log_hz: float, threads: int | None) -> dict:
+    """Measure size n in this process (the child's side)."""
+    import numba
+    from sim_bridge.batch import simulate_batch
+    if threads:
+        numba.set_num_threads(threads)
+    simulate_batch(_configs(2, 0.1, log_hz))                     # load the compiled kernels
+    base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    duration = min(100.0, max(1.0, round(PERIODS / n / 500.0, 1)))
+    cfgs = _configs(n, duration, log_hz)
+    steps = n * int(round(duration * 500))
+    best = float("inf")
+    cpu = 0.0
+    for _ in range(3 if n * duration <= 20000 else 1):
+        c0, t0 = time.process_time(), time.perf_counter()
+        recs = simulate_batch(cfgs)
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, cpu = wall, time.process_time() - c0
+        failed = [str(r.config.faults[0]) for r in recs if not r.completed]
+        assert not failed, f"benchmark flights failed: {failed[:5]}"
+        del recs
+    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"n": n, "log_hz": log_hz, "threads": numba.get_num_threads(), "duration_s": duration,
+            "vehicle_steps_per_s": steps / best, "us_per_vehicle_step": best / steps * 1e6,
+            "cpu_per_wall": cpu / best, "peak_rss_mib": peak_kib / 1024,
+            "peak_over_base_mib": (peak_kib - base_kib) / 1024}
+
+
+def measure(n: int, log_hz: float, threads: int | None = None) -> dict:
+    cmd = [sys.executable, __file__, "--child", str(n), "--log-hz", str(log_hz)]
+    if threads:
+        cmd += ["--threads", str(threads)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if out.returncode:
+        raise SystemExit(f"size {n} failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for key in sorted({(r["log_hz"], r["threads"]) for r in rows}):
+        sel = [r for r in rows if (r["log_hz"], r["threads"]) == key]
+        ax.plot([r["n"] for r in sel], [r["vehicle_steps_per_s"] / 1e6 for r in sel], "o-",
+                label=f"log {key[0]:g} Hz, {key[1]} thread{'s' if key[1] > 1 else ''}")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="target at N = 1000")
+    ax.set_xscale("log")
+    ax.set_xlabel("vehicles in the batch (N)")
+    ax.set_ylabel("million vehicle-steps / s")
+    ax.set_title("Batch simulator throughput")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
+    ap.add_argument("--plot", default="docs/figures/batch_throughput.png")
+    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--log-hz", type=float, default=LOG_HZ[0], help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(one(args.child, args.log_hz, args.threads)))
+        return 0
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = []
+    for log_hz in LOG_HZ:
+        for n in sizes:
+            rows.append(measure(n, log_hz))
+            r = rows[-1]
+            print(f"N = {n:6d}, log {log_hz:5.0f} Hz, {r['threads']} threads: "
+                  f"{r['vehicle_steps_per_s'] / 1e6:6.3f} M vehicle-steps/s "
+                  f"({r['us_per_vehicle_step']:.2f} us each, cpu/wall {r['cpu_per_wall']:.2f}), "
+                  f"peak RSS {r['peak_rss_mib']:.0f} MiB (+{r['peak_over_base_mib']:.0f} over the loaded process)",
+                  flush=True)
+    rows.append(measure(1000, LOG_HZ[0], threads=1))
+    r = rows[-1]
+    print(f"N =   1000, log {LOG_HZ[0]:5.0f} Hz, 1 thread: {r['vehicle_steps_per_s'] / 1e6:6.3f} M vehicle-steps/s "
+          f"({r['us_per_vehicle_step']:.2f} us each)")
+    plot(rows, Path(args.plot))
+    print(f"figure: {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
