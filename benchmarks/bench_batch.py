@@ -71,10 +71,9 @@ def measure(n: int, log_hz: float, threads: int | None = None) -> dict:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    from gcs_scripts import figures
+    fig, axes = figures._figure()
+    ax = axes[0, 0]
     for key in sorted({(r["log_hz"], r["threads"]) for r in rows}):
         sel = [r for r in rows if (r["log_hz"], r["threads"]) == key]
         ax.plot([r["n"] for r in sel], [r["vehicle_steps_per_s"] / 1e6 for r in sel], "o-",
@@ -86,9 +85,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_title("Batch simulator throughput")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    figures._save(fig, path)
 
 
 def main(argv=None) -> int:

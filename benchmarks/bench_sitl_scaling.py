@@ -38,10 +38,9 @@ def run(n: int, out: Path) -> dict:
 
 
 def plot(results: list[dict], path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    from gcs_scripts import figures
+    fig, axes = figures._figure()
+    ax = axes[0, 0]
     ns = [r["n"] for r in results]
     ax.plot(ns, [min(r["rtf"]) for r in results], "o-", label="slowest vehicle")
     ax.plot(ns, [sum(r["rtf"]) / len(r["rtf"]) for r in results], "s--", label="mean per vehicle")
@@ -54,9 +53,7 @@ def plot(results: list[dict], path: Path) -> None:
     ax.set_title(f"Lockstep SITL on {os.cpu_count()} cores: 100 s helix per vehicle")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    figures._save(fig, path)
 
 
 def main(argv=None) -> int:
