@@ -25,9 +25,12 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
-bench: $(STAMP)
+bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a quiet machine)
 	$(BIN)/python benchmarks/bench_offline.py
+	$(BIN)/python benchmarks/bench_batch.py
+	$(BIN)/python benchmarks/bench_tune.py
 	$(BIN)/python benchmarks/bench_sitl.py
+	$(BIN)/python benchmarks/bench_sitl_scaling.py
 
 clean-cache:  ## numba caches do not notice edits to kernels they call in other files
 	find firmware_py sim_bridge gcs_scripts benchmarks -name "*.nbi" -delete -o -name "*.nbc" -delete

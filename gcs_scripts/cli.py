@@ -131,7 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=positive, default=0.05, help="loss step of the calibration grid")
     p.set_defaults(func=cmd_calibrate)
 
-    from gcs_scripts import cmd_fault, cmd_fly, cmd_mission, cmd_plot, cmd_sitl
+    from gcs_scripts import cmd_campaign, cmd_fault, cmd_fly, cmd_mission, cmd_plot, cmd_sitl, cmd_tune
+    cmd_tune.add_parser(sub)
+    cmd_campaign.add_parser(sub)
     cmd_mission.add_parser(sub)
     cmd_fly.add_parser(sub)
     cmd_fault.add_parser(sub)
