@@ -14,6 +14,12 @@ import numpy as np
 
 # Index of each field in the packed vector handed to the compiled kernels.
 M, IX, IY, IZ, IR, B, L, D, G, KFAX, KFAY, KFAZ, KFTX, KFTY, KFTZ, WMAX, TAU = range(17)
+# Ratios of them the model's equations use, packed after the fields so the kernels
+# multiply instead of divide (a division costs as much as the rest of a multiply-add chain):
+# thrust b/m and drag K/m per unit mass; per body axis the gyroscopic (I_j - I_k)/I_i, rotor
+# inertia I_r/I_i, drag K/I_i and control torque per unit Ω² (l·b/I_i, or d/I_z in yaw).
+(BM, KFTX_M, KFTY_M, KFTZ_M, GX, IRX, KFAX_I, LBX, GY, IRY, KFAY_I, LBY, GZ, KFAZ_I,
+ DZ) = range(17, 32)
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,15 @@ class Airframe:
             self.thrust_coeff_b, self.arm_length_m, self.drag_coeff_d, self.gravity_mps2,
             self.kfax, self.kfay, self.kfaz, self.kftx, self.kfty, self.kftz,
             self.omega_max_rad_s, self.motor_tau_s,
+            # derived (see BM ... DZ)
+            self.thrust_coeff_b / self.mass_kg, self.kftx / self.mass_kg, self.kfty / self.mass_kg,
+            self.kftz / self.mass_kg,
+            (self.iyy_kgm2 - self.izz_kgm2) / self.ixx_kgm2, self.irotor_kgm2 / self.ixx_kgm2,
+            self.kfax / self.ixx_kgm2, self.arm_length_m * self.thrust_coeff_b / self.ixx_kgm2,
+            (self.izz_kgm2 - self.ixx_kgm2) / self.iyy_kgm2, self.irotor_kgm2 / self.iyy_kgm2,
+            self.kfay / self.iyy_kgm2, self.arm_length_m * self.thrust_coeff_b / self.iyy_kgm2,
+            (self.ixx_kgm2 - self.iyy_kgm2) / self.izz_kgm2, self.kfaz / self.izz_kgm2,
+            self.drag_coeff_d / self.izz_kgm2,
         ], dtype=np.float64)
 
     @property

@@ -16,13 +16,14 @@ import numpy as np
 from numba import njit
 
 from firmware_py.airframe import B, G, M, TAU, WMAX
+from firmware_py.core.jit import kernel
 from firmware_py.core.quad_model import NX, derivative
 
 # Plant status flags, one per vehicle.
 AIRBORNE, LANDED, CRASHED = 0, 1, 2
 
 
-@njit(cache=True)
+@kernel
 def _rk4(x, w, eff, af, h, k1, k2, k3, k4, tmp):
     derivative(x, w, eff, af, k1)
     for j in range(NX):
@@ -38,7 +39,7 @@ def _rk4(x, w, eff, af, h, k1, k2, k3, k4, tmp):
         x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@njit(cache=True)
+@kernel
 def _ground_contact(x, w, eff, af, crash_speed, crash_angle):
     """Project the state onto z >= 0. Returns the plant status for this vehicle."""
     if x[4] > 0.0:
@@ -67,13 +68,13 @@ def _ground_contact(x, w, eff, af, crash_speed, crash_angle):
     return AIRBORNE
 
 
-@njit(cache=True)
+@kernel
 def scratch():
     """Work arrays of one vehicle's step: k1..k4, tmp (12 each), w (4)."""
     return np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(4)
 
 
-@njit(cache=True)
+@kernel
 def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed,
                  crash_angle, scr):
     """Vehicle i of `step`'s arrays over dt (see `step`)."""

@@ -12,7 +12,8 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from firmware_py.core.jit import kernel
 
 FAULT_KINDS = ("loe", "off", "stuck")
 _SPEC = re.compile(r"^\s*(\d+)\s*:\s*([^@]+?)\s*(?:@\s*(.+?))?\s*(?::(loe|off|stuck))?\s*$")
@@ -98,7 +99,7 @@ class FaultSchedule:
         return changed
 
 
-@njit(cache=True)
+@kernel
 def apply_due(i, t, W, onset, motor, is_stuck, effectiveness, count, nxt, eff, stuck, stuck_w):
     """Vehicle i's faults due at t (1 ns tolerance): a stuck rotor keeps its speed W now."""
     changed = False

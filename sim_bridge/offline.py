@@ -12,11 +12,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.flight_core import ND, CoreState, FlightCore
+from firmware_py.core.jit import kernel
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.frames import Home
 from firmware_py.mavlink.params import ParamTable
@@ -186,7 +186,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
 FAIL_NONE, FAIL_CRASHED, FAIL_NON_FINITE, FAIL_ATTITUDE, FAIL_POSITION = range(5)
 
 
-@njit(cache=True)
+@kernel
 def failure_code(x, ref, status, diverge_angle, diverge_pos):
     """The one divergence rule, compiled for the batch simulator's loop: FAIL_* (0: fly on)."""
     if status == CRASHED:

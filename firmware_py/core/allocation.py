@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import B, D, L, WMAX
+from firmware_py.core.jit import kernel
 
 NONE, ADDITION, SCALING = 0, 1, 2
 
@@ -33,7 +33,7 @@ def gamma_matrix(af: np.ndarray) -> np.ndarray:
                      [-d, d, -d, d]])
 
 
-@njit(cache=True)
+@kernel
 def motor_gains(f_hat, mode, out):
     for i in range(4):
         f = f_hat[i]
@@ -45,7 +45,7 @@ def motor_gains(f_hat, mode, out):
             out[i] = 1.0
 
 
-@njit(cache=True)
+@kernel
 def allocate(u, gains, af, w_out):
     """Rotor speed commands (4,) for controls u (4,) with per-rotor gains (4,)."""
     b = af[B]
@@ -54,8 +54,11 @@ def allocate(u, gains, af, w_out):
     wmax2 = af[WMAX] * af[WMAX]
     thr = u[0] / (4.0 * b)
     # Components of Gamma^-1 u: collective, roll/pitch, yaw.
-    rp = (u[2] / (2.0 * bl), -u[1] / (2.0 * bl), -u[2] / (2.0 * bl), u[1] / (2.0 * bl))
-    yw = (-u[3] / (4.0 * d), u[3] / (4.0 * d), -u[3] / (4.0 * d), u[3] / (4.0 * d))
+    r2 = u[1] / (2.0 * bl)
+    r3 = u[2] / (2.0 * bl)
+    y4 = u[3] / (4.0 * d)
+    rp = (r3, -r2, -r3, r2)
+    yw = (-y4, y4, -y4, y4)
     t = np.empty(4)
     r = np.empty(4)
     y = np.empty(4)
@@ -90,7 +93,7 @@ def allocate(u, gains, af, w_out):
         w_out[i] = math.sqrt(w2)
 
 
-@njit(cache=True)
+@kernel
 def controls_of(w, af, u_out):
     """U = Gamma W^2 for the commanded rotor speeds (what the observer assumes applied)."""
     b = af[B]

@@ -17,10 +17,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import B, D, IX, IY, IZ, L, M
 from firmware_py.core.config import (FDI_DELAY, FDI_MINALT, FDI_PERSIST, FDI_TAU, FDI_THR, FMAX)
+from firmware_py.core.jit import kernel
 
 # Sign of the injection on its axis when motor i loses effectiveness.
 POLY_AXIS = (4, 3, 4, 3)          # injection channel: q for motors 1, 3; p for 2, 4
@@ -28,7 +28,7 @@ POLY_SIGN = (-1.0, 1.0, 1.0, -1.0)
 OBSERVABLE_W2 = 100.0**2          # (rad/s)^2: below this a rotor's loss is not estimated
 
 
-@njit(cache=True)
+@kernel
 def loss_by_inversion(inj, x, w, af, out):
     sph = math.sin(x[6])
     cph = math.cos(x[6])
@@ -43,13 +43,15 @@ def loss_by_inversion(inj, x, w, af, out):
     du2 = af[IX] * inj[3]
     du3 = af[IY] * inj[4]
     du4 = af[IZ] * inj[5]
-    b = af[B]
-    bl = af[B] * af[L]
-    d = af[D]
-    y0 = du1 / (4 * b) + du3 / (2 * bl) - du4 / (4 * d)
-    y1 = du1 / (4 * b) - du2 / (2 * bl) + du4 / (4 * d)
-    y2 = du1 / (4 * b) - du3 / (2 * bl) - du4 / (4 * d)
-    y3 = du1 / (4 * b) + du2 / (2 * bl) + du4 / (4 * d)
+    # Gamma^-1 du, as allocation's inverse (eqs 33-36)
+    t = du1 / (4 * af[B])
+    r2 = du2 / (2 * af[B] * af[L])
+    r3 = du3 / (2 * af[B] * af[L])
+    yw = du4 / (4 * af[D])
+    y0 = t + r3 - yw
+    y1 = t - r2 + yw
+    y2 = t - r3 - yw
+    y3 = t + r2 + yw
     ys = (y0, y1, y2, y3)
     # A rotor commanded near zero tells nothing about its effectiveness: its estimate
     # is NaN (unobservable) and the filter holds its last value.
@@ -58,7 +60,7 @@ def loss_by_inversion(inj, x, w, af, out):
         out[i] = min(max(-ys[i] / w2, -1.0), 2.0) if w2 > OBSERVABLE_W2 else np.nan
 
 
-@njit(cache=True)
+@kernel
 def loss_by_polynomial(inj, poly, out):
     for i in range(4):
         v = max(POLY_SIGN[i] * inj[POLY_AXIS[i]], 0.0)
@@ -68,7 +70,7 @@ def loss_by_polynomial(inj, poly, out):
         out[i] = acc if v > 0.0 else 0.0
 
 
-@njit(cache=True)
+@kernel
 def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
     """Filter, detect, isolate. state = [detected, t_detect, airborne_time] (in place).
 

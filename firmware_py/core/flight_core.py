@@ -21,6 +21,7 @@ from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
 from firmware_py.core.fdi import fdi_update, loss_by_inversion, loss_by_polynomial
+from firmware_py.core.jit import kernel
 from firmware_py.core.observer import injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
 from firmware_py.core.smc import smc_controls
@@ -59,14 +60,14 @@ class CoreState:
         return CoreState(*(getattr(self, f.name).copy() for f in fields(self)))
 
 
-@njit(cache=True)
+@kernel
 def scratch():
     """Work arrays of one vehicle's period (allocated once per caller, not per period)."""
     return (np.ones(4), np.empty(12), np.empty(12), np.empty(6), np.empty(4), np.empty(4),
             np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3))
 
 
-@njit(cache=True)
+@kernel
 def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
                  f_filt, timers, isolated, fdi, W_out, diag, scr):
     """One period of vehicle i: measured state x (12) and reference ref (11) in, W_out[i] out.

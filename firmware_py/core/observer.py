@@ -14,23 +14,22 @@ command held over the period, so that fault-free manoeuvres leave ~no residual.
 """
 from __future__ import annotations
 
-from numba import njit
-
 from firmware_py.core.config import ODL0, OK0, OL0
+from firmware_py.core.jit import kernel
 from firmware_py.core.quad_model import derivative
 from firmware_py.core.smc import sat
 
 VEL = (1, 3, 5, 7, 9, 11)   # indices of [vx, vy, vz, p, q, r] in X
 
 
-@njit(cache=True)
+@kernel
 def injection(e, cp, out):
     """Equivalent injection v_eq = L e + K sat(e / delta), six channels."""
     for j in range(6):
         out[j] = cp[OL0 + j] * e[j] + cp[OK0 + j] * sat(e[j] / cp[ODL0 + j])
 
 
-@njit(cache=True)
+@kernel
 def observer_update(x_prev, x, w_prev, v_est, e, cp, af, dt, ones, a0, a1, inj):
     """Propagate v~ over the last period and return the new error in e (in place).
 

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from firmware_py.airframe import G
 from firmware_py.core.config import ANGMAX, FF, KD0, KP0
+from firmware_py.core.jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def desired_attitude(x, ref, cp, af):
     """Returns (phi_d, theta_d, psi_d) for one vehicle."""
     ff = cp[FF]

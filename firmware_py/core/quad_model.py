@@ -14,33 +14,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from firmware_py.airframe import (B, D, G, IR, IX, IY, IZ, KFAX, KFAY, KFAZ, KFTX, KFTY,
-                                  KFTZ, L, M)
+from firmware_py.airframe import (BM, DZ, G, GX, GY, GZ, IRX, IRY, KFAX_I, KFAY_I, KFAZ_I,
+                                  KFTX_M, KFTY_M, KFTZ_M, LBX, LBY)
+from firmware_py.core.jit import kernel
 
 NX = 12
 
 
-@njit(cache=True)
+@kernel
 def derivative(x, w, eff, af, out):
     """Xdot of one vehicle. w: rotor speeds (4,) rad/s, eff: 1 - loss per rotor (4,)."""
-    b = af[B]
-    d = af[D]
-    l = af[L]
-    t1 = b * eff[0] * w[0] * w[0]
-    t2 = b * eff[1] * w[1] * w[1]
-    t3 = b * eff[2] * w[2] * w[2]
-    t4 = b * eff[3] * w[3] * w[3]
-    u1 = t1 + t2 + t3 + t4                                   # eq (8)
-    u2 = l * (t4 - t2)                                       # eq (9)
-    u3 = l * (t1 - t3)                                       # eq (10)
-    u4 = d / b * (-t1 + t2 - t3 + t4)                        # eq (11)
+    # Effective Omega^2 per rotor: thrust T_i = b e_i w_i^2 (eq 8's terms), so that
+    # U1 = b sum, U2 = l b (q4 - q2), U3 = l b (q1 - q3), U4 = d (-q1 + q2 - q3 + q4) (eqs 8-11).
+    q1 = eff[0] * w[0] * w[0]
+    q2 = eff[1] * w[1] * w[1]
+    q3 = eff[2] * w[2] * w[2]
+    q4 = eff[3] * w[3] * w[3]
+    a = (q1 + q2 + q3 + q4) * af[BM]                         # U1 / m
     gam = w[0] - w[1] + w[2] - w[3]                          # eq (7), notes item 1
-    m = af[M]
-    ix = af[IX]
-    iy = af[IY]
-    iz = af[IZ]
     sph = math.sin(x[6])
     cph = math.cos(x[6])
     sth = math.sin(x[8])
@@ -51,17 +43,17 @@ def derivative(x, w, eff, af, out):
     q = x[9]
     r = x[11]
     out[0] = x[1]
-    out[1] = u1 / m * (sps * sph + cps * sth * cph) - af[KFTX] / m * x[1]
+    out[1] = a * (sps * sph + cps * sth * cph) - af[KFTX_M] * x[1]
     out[2] = x[3]
-    out[3] = u1 / m * (-cps * sph + sps * sth * cph) - af[KFTY] / m * x[3]
+    out[3] = a * (-cps * sph + sps * sth * cph) - af[KFTY_M] * x[3]
     out[4] = x[5]
-    out[5] = u1 / m * cth * cph - af[KFTZ] / m * x[5] - af[G]
+    out[5] = a * cth * cph - af[KFTZ_M] * x[5] - af[G]
     out[6] = p
-    out[7] = (iy - iz) / ix * q * r + af[IR] / ix * q * gam - af[KFAX] / ix * p * abs(p) + u2 / ix
+    out[7] = af[GX] * q * r + af[IRX] * q * gam - af[KFAX_I] * p * abs(p) + af[LBX] * (q4 - q2)
     out[8] = q
-    out[9] = (iz - ix) / iy * p * r - af[IR] / iy * p * gam - af[KFAY] / iy * q * abs(q) + u3 / iy
+    out[9] = af[GY] * p * r - af[IRY] * p * gam - af[KFAY_I] * q * abs(q) + af[LBY] * (q1 - q3)
     out[10] = r
-    out[11] = (ix - iy) / iz * p * q - af[KFAZ] / iz * r * abs(r) + u4 / iz
+    out[11] = af[GZ] * p * q - af[KFAZ_I] * r * abs(r) + af[DZ] * (-q1 + q2 - q3 + q4)
 
 
 def derivative_of(x, w, eff, af) -> np.ndarray:

@@ -13,18 +13,18 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
 
-from firmware_py.airframe import G, IX, IY, IZ, KFAX, KFAY, KFAZ, KFTZ, M
+from firmware_py.airframe import G, GX, GY, GZ, IX, IY, IZ, KFAX_I, KFAY_I, KFAZ_I, KFTZ_M, M
 from firmware_py.core.config import C0, IMAX0, K0, KI0, PHI0
+from firmware_py.core.jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def sat(v):
     return min(max(v, -1.0), 1.0)
 
 
-@njit(cache=True)
+@kernel
 def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
     """Controls U_R = [U1, U2, U3, U4] (N, N.m) for one vehicle; updates integ in place.
 
@@ -48,10 +48,10 @@ def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
     e3 = math.atan2(math.sin(e3), math.cos(e3))      # shortest way round in yaw
     de3 = -r
     # f~(X): the model's drift without the gamma term.
-    f0 = -af[KFTZ] / m * x[5] - af[G]
-    f1 = (iy - iz) / ix * q * r - af[KFAX] / ix * p * abs(p)
-    f2 = (iz - ix) / iy * p * r - af[KFAY] / iy * q * abs(q)
-    f3 = (ix - iy) / iz * p * q - af[KFAZ] / iz * r * abs(r)
+    f0 = -af[KFTZ_M] * x[5] - af[G]
+    f1 = af[GX] * q * r - af[KFAX_I] * p * abs(p)
+    f2 = af[GY] * p * r - af[KFAY_I] * q * abs(q)
+    f3 = af[GZ] * p * q - af[KFAZ_I] * r * abs(r)
     es = (e0, e1, e2, e3)
     des = (de0, de1, de2, de3)
     fs = (f0, f1, f2, f3)
