@@ -16,9 +16,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
+from firmware_py.core.jit import parallel_loop
 from firmware_py.core.trajectories import make_trajectory
 from sim_bridge import dynamics
 from sim_bridge.faults import FaultSchedule, apply_due
@@ -29,7 +30,7 @@ SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", 
 CHUNK_S = 2.0              # simulated time per call of the compiled loop (progress, noise draws)
 
 
-@njit(parallel=True, cache=True)
+@parallel_loop
 def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, integ, v_est,
          e, x_prev, w_prev, started, f_filt, timers, isolated, fdi, diag, f_onset, f_motor,
          f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W, noise, std, substeps, crash_speed,

@@ -13,10 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import B, G, M, TAU, WMAX
-from firmware_py.core.jit import kernel
+from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.quad_model import NX, derivative
 
 # Plant status flags, one per vehicle.
@@ -98,7 +97,7 @@ def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, 
             break
 
 
-@njit(cache=True)
+@vehicle_loop
 def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed, crash_angle):
     """Advance N vehicles by dt with `substeps` RK4 steps, rotor commands held (ZOH).
 

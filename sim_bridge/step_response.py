@@ -11,11 +11,12 @@ each); `step_response` is a batch of one.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate
 from firmware_py.core.config import CoreConfig
+from firmware_py.core.jit import parallel_loop
 from firmware_py.core.smc import smc_controls
 from sim_bridge import dynamics
 
@@ -24,16 +25,15 @@ HOVER_Z = 5.0
 CRASH_SPEED, CRASH_ANGLE = 3.0, 1.5
 
 
-@njit(parallel=True, cache=True)
+@parallel_loop
 def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, STUCK_W, STATUS, out):
     """Each vehicle i flies its whole step response; out[i, k] = (z, phi, theta, psi) at step k.
 
-    X, W, ... are (N, ...) arrays; each vehicle works on its own rows (2-D slices for
-    dynamics.step), so vehicles never share scratch memory.
+    X, W, ... are (N, ...) arrays; each vehicle works on its own rows and scratch.
     """
     for i in prange(CP.shape[0]):
         cp = CP[i]
-        x2 = X[i:i + 1]
+        pscr = dynamics.scratch()
         X[i, :] = 0.0
         X[i, 4] = HOVER_Z
         for j in range(4):
@@ -60,8 +60,8 @@ def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, ST
             allocate(u, gains, af, w)
             for j in range(4):
                 Wc[i, j] = w[j]
-            dynamics.step(x2, W[i:i + 1], Wc[i:i + 1], EFF[i:i + 1], STUCK[i:i + 1], STUCK_W[i:i + 1],
-                          STATUS[i:i + 1], af, dt, substeps, CRASH_SPEED, CRASH_ANGLE)
+            dynamics.step_vehicle(i, X, W, Wc, EFF, STUCK, STUCK_W, STATUS, af, dt, substeps,
+                                  CRASH_SPEED, CRASH_ANGLE, pscr)
 
 
 def step_responses(cps: np.ndarray, airframe: Airframe, duration_s: float = 5.0, t_step: float = 1.0,

@@ -15,13 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
 from firmware_py.core.fdi import fdi_update, loss_by_inversion, loss_by_polynomial
-from firmware_py.core.jit import kernel
+from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
 from firmware_py.core.smc import smc_controls
@@ -118,7 +117,7 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev
         x_prev[i, j] = x[j]
 
 
-@njit(cache=True)
+@vehicle_loop
 def _core_step(X, REF, t, dt, CP, af, poly, integ, v_est, e, x_prev, w_prev, started,
                f_filt, timers, isolated, fdi, W_out, diag):
     scr = scratch()

@@ -1,13 +1,26 @@
-"""How the compiled kernels are compiled: one decorator for the small ones.
+"""How the compiled kernels are compiled: two settings that make them 2-3x faster than
+numba's defaults.
 
-A call between numba-compiled functions passes each array with its reference count
-(atomic increments and decrements), which costs more than the arithmetic of a small
-kernel: inlined at numba's IR level, two RK4 steps take 0.30 µs instead of 0.68 µs. So the
-per-vehicle kernels are `@kernel` (inlined into whatever calls them, still callable from
-Python) and only the loops that Python calls are plain `@njit(cache=True)`.
+- A call between numba-compiled functions passes each array with its reference count
+  (atomic increments and decrements), which costs more than the arithmetic of a small
+  kernel: inlined at numba's IR level, two RK4 steps take 0.30 µs instead of 0.68 µs. So the
+  per-vehicle kernels are `@kernel` (inlined into whatever calls them, still callable from
+  Python) and only the loops that Python calls are `@vehicle_loop` or `@parallel_loop`.
+- numba's default error model is Python's: every division checks its divisor for zero to
+  raise ZeroDivisionError. With the numpy model a division by zero gives inf or NaN, which
+  the divergence rule (`offline.failure_code`) and the FDI's observability checks handle.
+  The kernels a loop inlines take the loop's model.
+
+`parallel_loop` spreads a batch's vehicles over the cores (`prange`): its loop body, the
+whole flight of one vehicle inlined, runs 2x faster than the same body in a plain loop
+(numba compiles parallel bodies with unmanaged, non-aliasing arrays) and compiles in ~45 s
+the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
+start their workers by forkserver (gcs_scripts/campaign.py).
 
 Numba's disk cache keys on the caller's file: after editing a kernel, `make clean-cache`.
 """
 from numba import njit
 
-kernel = njit(cache=True, inline="always")
+kernel = njit(cache=True, inline="always", error_model="numpy")
+vehicle_loop = njit(cache=True, error_model="numpy")
+parallel_loop = njit(cache=True, parallel=True, error_model="numpy")
