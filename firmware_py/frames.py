@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -93,9 +94,9 @@ def euler_from_quaternion(q) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-@dataclass(frozen=True)
-class NedState:
-    """The vehicle state as MAVLink sees it."""
+class NedState(NamedTuple):
+    """The vehicle state as MAVLink sees it (a NamedTuple: built twice a period on the HIL
+    path, where a frozen dataclass's __init__ cost ~2 µs)."""
     pos: tuple[float, float, float]       # north, east, down (m)
     vel: tuple[float, float, float]       # m/s, NED
     euler: tuple[float, float, float]     # roll, pitch, yaw (rad), FRD w.r.t. NED

@@ -12,9 +12,8 @@ numba's defaults.
   The kernels a loop inlines take the loop's model.
 
 `parallel_loop` spreads a batch's vehicles over the cores (`prange`): its loop body, the
-whole flight of one vehicle inlined, runs 2x faster than the same body in a plain loop
-(numba compiles parallel bodies with unmanaged, non-aliasing arrays) and compiles in ~45 s
-the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
+whole flight of one vehicle inlined, runs 2x faster than the same body in a plain loop (on
+one core too; why was not pinned down) and compiles in ~40 s the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
 start their workers by forkserver (gcs_scripts/campaign.py).
 
 Numba's disk cache keys on the caller's file: after editing a kernel, `make clean-cache`.
