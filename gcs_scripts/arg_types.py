@@ -29,11 +29,26 @@ def non_negative(text: str) -> float:
     return v
 
 
-def sysid(text: str) -> int:
+def count(text: str) -> int:
+    """An integer >= 0."""
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    v = count(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
+    return v
+
+
+def sysid(text: str) -> int:
+    v = count(text)
     if not 1 <= v <= 255:
         raise argparse.ArgumentTypeError(f"must be within 1..255: {text!r}")
     return v

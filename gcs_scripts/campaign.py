@@ -11,7 +11,6 @@ import concurrent.futures as cf
 import fcntl
 import functools
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -22,8 +21,10 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_py.core.config import RECONFIG_MODES
+from gcs_scripts.executors import local_executor
 
 RESULTS = "results.jsonl"
+PRELOAD = ("sim_bridge.batch", "gcs_scripts.metrics", "gcs_scripts.campaign")   # a worker's imports
 TRAJECTORIES = ("helix", "square", "hover")
 DEFAULT_LOSSES = tuple(round(0.05 * i, 2) for i in range(20))        # 0 .. 0.95
 MAX_VEHICLES = 64                        # per batch: bounds a task's memory (log ~64 floats/sample/vehicle)
@@ -281,15 +282,6 @@ class Progress:
                 f"{self.elapsed_s:.0f} s, {self.rate:.2f} flights/s{eta}")
 
 
-def local_executor(workers: int | None = None) -> cf.Executor:
-    """One process per core (or `workers`); run_campaign's tasks run numba single-threaded."""
-    # Not fork: forking a process whose numba kernels have started OpenMP threads aborts. A
-    # fork server that imported the simulator once starts each worker without re-importing it.
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["sim_bridge.batch", "gcs_scripts.metrics", "gcs_scripts.campaign"])
-    return cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=ctx)
-
-
 def run_campaign(grid: Grid, out: Path, executor: cf.Executor | None = None, *, per_task: int = 32,
                  progress: Callable[[Progress], None] | None = None) -> Progress:
     """Fly the grid points not yet in out/results.jsonl on `executor` (default: local
@@ -302,7 +294,7 @@ def run_campaign(grid: Grid, out: Path, executor: cf.Executor | None = None, *, 
         if not todo:
             return prog
         own = executor is None
-        ex = local_executor() if own else executor
+        ex = local_executor(preload=PRELOAD) if own else executor
         futures = [ex.submit(run_task, t, numba_threads=1) for t in make_tasks(grid, todo, per_task)]
         try:
             for fut in cf.as_completed(futures):
@@ -319,11 +311,4 @@ def run_campaign(grid: Grid, out: Path, executor: cf.Executor | None = None, *, 
             if own:
                 ex.shutdown(wait=True, cancel_futures=True)
     return prog
-
-
-def dask_executor(address: str, timeout_s: float = 20.0):
-    """(client, executor) for a Dask distributed scheduler at address."""
-    from distributed import Client
-    client = Client(address, timeout=timeout_s)
-    return client, client.get_executor()
 

@@ -18,7 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-from gcs_scripts.arg_types import number, positive
+from gcs_scripts.arg_types import number, positive, positive_int
+from gcs_scripts.executors import add_executor_options, executor_from
 
 
 def _values(text: str) -> tuple[float, ...]:
@@ -60,13 +61,6 @@ def _noise(text: str) -> tuple:
     return vals
 
 
-def _count(text: str) -> int:
-    v = positive(text)
-    if v != int(v):
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}")
-    return int(v)
-
-
 def add_parser(sub) -> None:
     p = sub.add_parser("campaign", help="fly a grid of motor faults and report survival (resumable)",
                        description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
@@ -86,9 +80,8 @@ def add_parser(sub) -> None:
     g.add_argument("--gains", default="default", metavar="NAME|FILE")
     g.add_argument("--log-hz", type=positive, default=50.0, help="log rate, must divide 500 (default 50)")
     p.add_argument("--out", metavar="DIR", help="results.jsonl, summary.md and figures go here")
-    p.add_argument("--workers", type=_count, default=None, metavar="N", help="local processes (default: one per core)")
-    p.add_argument("--cluster", metavar="ADDRESS", help="a Dask distributed scheduler, e.g. tcp://host:8786")
-    p.add_argument("--per-task", type=_count, default=32, metavar="N",
+    add_executor_options(p, "one per core")
+    p.add_argument("--per-task", type=positive_int, default=32, metavar="N",
                    help="flights per batch task (1-63, default 32), plus their fault-free twin")
     p.set_defaults(func=run)
     rsub = p.add_subparsers(dest="action", metavar="report")
@@ -115,8 +108,6 @@ def run(args) -> int:
 
     if not args.out:
         raise UserError("campaign: --out DIR is required")
-    if args.workers is not None and args.cluster:
-        raise UserError("--workers is for local processes; a --cluster has its own workers")
     if not 1 <= args.per_task <= campaign.MAX_VEHICLES - 1:
         raise UserError(f"--per-task must be within 1..{campaign.MAX_VEHICLES - 1}")
     try:
@@ -127,25 +118,12 @@ def run(args) -> int:
     except (ValueError, OSError) as e:
         raise UserError(str(e)) from None
     out = Path(args.out)
-    client = None
     try:
-        if args.cluster:
-            try:
-                client, executor = campaign.dask_executor(args.cluster)
-            except ImportError:
-                raise UserError("--cluster needs dask: pip install 'aftc-sitl[cluster]'") from None
-            except (OSError, TimeoutError) as e:
-                raise UserError(f"--cluster {args.cluster}: {e}") from None
-        else:
-            executor = campaign.local_executor(args.workers)
-        t0 = time.perf_counter()
-        with executor:
+        with executor_from(args, local_by_default=True, preload=campaign.PRELOAD) as executor:
+            t0 = time.perf_counter()
             prog = campaign.run_campaign(grid, out, executor, per_task=args.per_task, progress=_print)
     except campaign.ResultsError as e:
         raise UserError(str(e)) from None
-    finally:
-        if client is not None:
-            client.close()
     wall = time.perf_counter() - t0
     print(f"campaign: {prog.ran} flights flown in {wall:.1f} s"
           + (f" ({prog.ran / wall:.2f} flights/s)" if prog.ran else "")

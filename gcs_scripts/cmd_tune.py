@@ -15,8 +15,9 @@ import time
 from dataclasses import fields
 from pathlib import Path
 
-from gcs_scripts.arg_types import non_negative, number, positive
+from gcs_scripts.arg_types import count, non_negative, number, positive, positive_int
 from gcs_scripts.cmd_fly import ProgressBar
+from gcs_scripts.executors import add_executor_options, executor_from
 
 # (option, EsaParams field, type, help)
 ESA_OPTIONS = (
@@ -37,16 +38,6 @@ ESA_OPTIONS = (
     ("--max-pack", "max_pack", "count", "most carnivores per environment (not in the paper)"),
     ("--escape-steps", "escape_steps", "float", "length of an escape in steps (not in the paper)"),
 )
-
-
-def count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return v
 
 
 def _channel_values(n: int, what: str):
@@ -95,6 +86,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s.add_argument("--control-hz", type=positive, default=ds.control_hz, help="default %(default)s")
     s.add_argument("--physics-substeps", type=count, default=ds.substeps,
                    help="RK4 steps per control period (default %(default)s)")
+    add_executor_options(p.add_argument_group("where the flights run"),
+                         "none: each batch on this process's cores")
     c = p.add_argument_group("comparison")
     c.add_argument("--compare", action="store_true",
                    help="then DE and random search on the same budget, and the paper's scenarios")
@@ -163,7 +156,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     try:
         show(st)
-        result = tuning.run(cfg, st, ckpt, on_iteration=show)
+        with executor_from(args, local_by_default=False, preload=("gcs_scripts.tuning",)) as executor:
+            result = tuning.run(cfg, st, ckpt, on_iteration=show, executor=executor)
     except KeyboardInterrupt:
         print(f"aftc tune: interrupted after iteration {st.iteration}; continue with --resume"
               f" (checkpoint {ckpt})", file=sys.stderr)

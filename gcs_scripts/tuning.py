@@ -50,14 +50,31 @@ class StepSettings:
     substeps: int = 1              # RK4 at the control rate: fitness within 5e-4 of 2 substeps, 2/3 the cost
 
 
-class StepObjective:
-    """Eq (45) of batches of (c, k) gain sets; the other gains come from `base`. Counts flights."""
+def flights_fitness(cps: np.ndarray, airframe, settings: StepSettings,
+                    numba_threads: int | None = None) -> np.ndarray:
+    """Eq (45) per channel (B, 4) of the step responses of core vectors cps (B, NCP): one
+    batch, in this process or as a task on an executor's worker."""
+    if numba_threads is not None:       # 1 in a worker: the workers fill the cores (thread-local in numba)
+        import numba
+        numba.set_num_threads(numba_threads)
+    s = settings
+    t, ref, out = step_responses(cps, airframe, s.duration_s, s.t_step, s.control_hz, s.substeps)
+    return step_fitness(t, ref, out)
 
-    def __init__(self, base: SmcGains, settings: StepSettings = StepSettings()) -> None:
+
+class StepObjective:
+    """Eq (45) of batches of (c, k) gain sets; the other gains come from `base`. Counts flights.
+
+    With an executor (local processes, a Dask cluster's) a batch is split into tasks of at
+    most `per_task` flights; each flight is its own, so the fitness is the same bit for bit."""
+
+    def __init__(self, base: SmcGains, settings: StepSettings = StepSettings(), executor=None,
+                 per_task: int = 64) -> None:
         self.base, self.settings = base, settings
         self.airframe = load_airframe("pelican")
         self._vec = CoreConfig(gains=base).vector()
         self.flights = 0
+        self.executor, self.per_task = executor, per_task
 
     def channel_fitness(self, c: np.ndarray, k: np.ndarray) -> np.ndarray:
         """c, k (B, 4) [z, phi, theta, psi] -> fitness (B, 4), all B flights in one batch."""
@@ -65,10 +82,12 @@ class StepObjective:
         cps = np.tile(self._vec, (len(c), 1))
         cps[:, C0:C0 + 4] = c
         cps[:, K0:K0 + 4] = k
-        s = self.settings
-        t, ref, out = step_responses(cps, self.airframe, s.duration_s, s.t_step, s.control_hz, s.substeps)
         self.flights += len(c)
-        return step_fitness(t, ref, out)
+        if self.executor is None or len(cps) <= 1:
+            return flights_fitness(cps, self.airframe, self.settings)
+        parts = np.array_split(cps, -(-len(cps) // self.per_task))
+        futures = [self.executor.submit(flights_fitness, p, self.airframe, self.settings, 1) for p in parts]
+        return np.concatenate([f.result() for f in futures])
 
     def total(self, x: np.ndarray) -> np.ndarray:
         """x (B, 8) = [c_z, c_phi, c_theta, c_psi, k_z, ..., k_psi] -> total fitness (B,)."""
@@ -212,11 +231,12 @@ def finish(cfg: TuneConfig, st: TuneState, obj: StepObjective) -> TuneResult:
 
 
 def run(cfg: TuneConfig, st: TuneState | None = None, checkpoint: Path | None = None,
-        on_iteration=None) -> TuneResult:
+        on_iteration=None, executor=None) -> TuneResult:
     """Iterate to the end, saving the checkpoint after every iteration (an interrupted run
-    resumes from the last one and ends exactly as an uninterrupted run would)."""
+    resumes from the last one and ends exactly as an uninterrupted run would). executor: fly
+    the batches there (any concurrent.futures executor) instead of in this process."""
     st = st if st is not None else start(cfg)
-    obj = StepObjective(cfg.base, cfg.step)
+    obj = StepObjective(cfg.base, cfg.step, executor)
     while not st.finished:
         iterate(cfg, st, obj)
         if checkpoint is not None:

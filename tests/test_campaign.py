@@ -15,6 +15,7 @@ import pytest
 
 from gcs_scripts import campaign
 from gcs_scripts.campaign import Grid, Point, ResultsError, make_tasks, parse_results, pending, run_task
+from gcs_scripts.executors import local_executor
 from gcs_scripts.metrics import clean_json, record_summary
 from gcs_scripts.reproduce import survived
 from sim_bridge.offline import simulate
@@ -32,7 +33,7 @@ def _by_point(lines):
 def uninterrupted(tmp_path_factory):
     """The small grid flown in one go on two local processes."""
     out = tmp_path_factory.mktemp("whole")
-    with campaign.local_executor(2) as ex:
+    with local_executor(2, campaign.PRELOAD) as ex:
         prog = campaign.run_campaign(SMALL, out, ex, per_task=4)
     assert (prog.done, prog.ran, prog.total) == (24, 24, 24)
     return out, campaign.read_results(out / campaign.RESULTS)
@@ -196,7 +197,7 @@ def aftc(*args, timeout=60):
     (["--noise-seeds", "0.5"], "integers expected"),
     (["--duration", "-1"], "must be > 0"),
     (["--per-task", "80"], "--per-task"),
-    (["--workers", "0"], "must be > 0"),
+    (["--workers", "0"], "must be >= 1"),
     (["--workers", "2", "--cluster", "tcp://127.0.0.1:8786"], "--workers is for local"),
 ])
 def test_bad_arguments_give_one_line_and_status_2(tmp_path, capsys, args, needle):

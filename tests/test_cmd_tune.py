@@ -149,3 +149,28 @@ def test_corrupt_checkpoint_and_nan_option_are_refused(tmp_path, capsys):
             main(["tune", "--out", str(out), *bad])
         assert e.value.code == 2
         assert "Traceback" not in capsys.readouterr().err
+
+
+def test_flights_on_worker_processes_and_a_dask_cluster_give_the_same_gains(tmp_path):
+    """--workers 2 (local processes) and a Dask LocalCluster fly the same flights as one process."""
+    args = ["--max-iter", "3", "--seed", "4", *SMALL]
+    here, there = tmp_path / "here.json", tmp_path / "workers.json"
+    assert main(["tune", "--out", str(here), *args]) == 0
+    assert main(["tune", "--out", str(there), "--workers", "2", *args]) == 0
+    assert json.loads(here.read_text())["c"] == json.loads(there.read_text())["c"]
+    assert json.loads(here.read_text())["k"] == json.loads(there.read_text())["k"]
+
+    from distributed import Client, LocalCluster
+    from gcs_scripts.cmd_tune import add_parser, config_from
+    import argparse
+    sub = argparse.ArgumentParser().add_subparsers()
+    cfg = config_from(add_parser(sub).parse_args(["--out", str(here), *args]))
+    alone = tuning.run(cfg)
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        with Client(cluster, timeout=30) as client:
+            on_cluster = tuning.run(cfg, executor=client.get_executor())
+    finally:
+        cluster.close()
+    assert np.array_equal(alone.c, on_cluster.c) and np.array_equal(alone.k, on_cluster.k)
+    assert np.array_equal(alone.fitness, on_cluster.fitness) and alone.flights == on_cluster.flights
