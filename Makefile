@@ -32,7 +32,8 @@ bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a 
 	$(BIN)/python benchmarks/bench_sitl.py
 	$(BIN)/python benchmarks/bench_sitl_scaling.py
 
-clean-cache:  ## numba caches do not notice edits to kernels they call in other files
+clean-cache:  ## compiled kernels (firmware_py/core/jit.py keys them on a hash of their sources)
+	rm -rf $${XDG_CACHE_HOME:-$$HOME/.cache}/aftc-sitl/numba
 	find firmware_py sim_bridge gcs_scripts benchmarks -name "*.nbi" -delete -o -name "*.nbc" -delete
 
 clean:

@@ -16,9 +16,35 @@ whole flight of one vehicle inlined, runs 2x faster than the same body in a plai
 one core too; why was not pinned down) and compiles in ~40 s the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
 start their workers by forkserver (gcs_scripts/campaign.py).
 
-Numba's disk cache keys on the caller's file: after editing a kernel, `make clean-cache`.
+Numba's disk cache keys each function on its own file only, so a loop that inlined a kernel
+from another file would run the old kernel after that file changed. The cache therefore lives
+in a directory named by a hash of every file the kernels are made of (below); a change
+anywhere compiles afresh, and the same sources share one cache. NUMBA_CACHE_DIR, if set, wins.
 """
+import hashlib
+import os
+from pathlib import Path
+
+import numba
 from numba import njit
+
+_ROOT = Path(__file__).resolve().parents[2]
+KERNEL_SOURCES = (*sorted((_ROOT / "firmware_py" / "core").glob("*.py")), _ROOT / "firmware_py" / "airframe.py",
+                  *(_ROOT / "sim_bridge" / f"{m}.py" for m in ("batch", "dynamics", "faults", "offline",
+                                                               "step_response")))
+
+
+def _cache_dir() -> str:
+    h = hashlib.sha256()
+    for f in KERNEL_SOURCES:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "aftc-sitl" / "numba"
+    return str(base / h.hexdigest()[:16])
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = _cache_dir()
 
 kernel = njit(cache=True, inline="always", error_model="numpy")
 vehicle_loop = njit(cache=True, error_model="numpy")
