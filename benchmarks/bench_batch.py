@@ -72,7 +72,7 @@ def measure(n: int, log_hz: float, threads: int | None = None) -> dict:
 
 def plot(rows: list[dict], path: Path) -> None:
     from gcs_scripts import figures
-    fig, axes = figures._figure()
+    fig, axes = figures.new_figure()
     ax = axes[0, 0]
     for key in sorted({(r["log_hz"], r["threads"]) for r in rows}):
         sel = [r for r in rows if (r["log_hz"], r["threads"]) == key]
@@ -85,7 +85,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_title("Batch simulator throughput")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    figures._save(fig, path)
+    figures.save_figure(fig, path)
 
 
 def main(argv=None) -> int:

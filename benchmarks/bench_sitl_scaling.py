@@ -39,7 +39,7 @@ def run(n: int, out: Path) -> dict:
 
 def plot(results: list[dict], path: Path) -> None:
     from gcs_scripts import figures
-    fig, axes = figures._figure()
+    fig, axes = figures.new_figure()
     ax = axes[0, 0]
     ns = [r["n"] for r in results]
     ax.plot(ns, [min(r["rtf"]) for r in results], "o-", label="slowest vehicle")
@@ -53,7 +53,7 @@ def plot(results: list[dict], path: Path) -> None:
     ax.set_title(f"Lockstep SITL on {os.cpu_count()} cores: 100 s helix per vehicle")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    figures._save(fig, path)
+    figures.save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -73,7 +73,7 @@ def _est_err(s):
     return s["fault_estimate"].get("max_est_err_after_1s")
 
 
-@figures._styled
+@figures.styled
 def plot_heatmap(c: Cells, tr: str, path: Path) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
@@ -102,10 +102,10 @@ def plot_heatmap(c: Cells, tr: str, path: Path) -> Path:
     axes[0, 0].set_ylabel("motor")
     fig.colorbar(im, ax=axes[0].tolist(), label="RMS deviation from\nfault-free flight (m)", extend="max")
     fig.suptitle(f"{tr}: RMS deviation after the fault; red: crashed or diverged, × = not survived", fontsize=9)
-    return figures._save(fig, path)
+    return figures.save_figure(fig, path)
 
 
-@figures._styled
+@figures.styled
 def plot_detection(c: Cells, tr: str, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -128,7 +128,7 @@ def plot_detection(c: Cells, tr: str, path: Path) -> Path:
     axes[1, 0].set_ylabel("max |F̂ − F| after +1 s")
     axes[0, 0].legend(loc="best")
     fig.suptitle(f"{tr}: fault detection and estimation (undetected: no point)", fontsize=9)
-    return figures._save(fig, path)
+    return figures.save_figure(fig, path)
 
 
 def _pct(v) -> str:

@@ -26,7 +26,7 @@ CONTROL_LABELS = ("$U_1$ (N)", "$U_2$ (N.m)", "$U_3$ (N.m)", "$U_4$ (N.m)")
 _STYLE = {"font.size": 8, "axes.titlesize": 9, "legend.fontsize": 7}
 
 
-def _styled(fn):
+def styled(fn):
     """Draw under this module's small-figure style without touching the global rcParams."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -90,12 +90,12 @@ class Panel(NamedTuple):
     log: bool = False
 
 
-def _figure(nrows: int = 1, ncols: int = 1, **kw):
+def new_figure(nrows: int = 1, ncols: int = 1, **kw):
     return plt.subplots(nrows, ncols, figsize=FIGSIZE, dpi=DPI, layout="constrained",
                         squeeze=False, **kw)
 
 
-def _save(fig, path) -> Path:
+def save_figure(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -141,7 +141,7 @@ def _panels(path, t, panels: list[Panel], title: str, label: str = "", onsets=()
 
     A panel gets a legend only if its lines are labelled unlike the previous panel's.
     """
-    fig, axes = _figure(-(-len(panels) // ncols), ncols, sharex=True)
+    fig, axes = new_figure(-(-len(panels) // ncols), ncols, sharex=True)
     previous = None
     for ax, panel in zip(axes.flat, panels):
         labels = [lab for _, lab, _ in panel.lines]
@@ -150,7 +150,7 @@ def _panels(path, t, panels: list[Panel], title: str, label: str = "", onsets=()
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     _title(fig, title, label)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _actual_vs_desired(actual, desired) -> list:
@@ -170,7 +170,7 @@ def _onset_position(s: FlightSeries) -> np.ndarray | None:
 
 # --------------------------------------------------------------------------- figures
 
-@_styled
+@styled
 def plot_path3d(series: FlightSeries, path) -> Path:
     """Reference (dashed) and actual (solid) 3-D paths, fault-free path and fault onset."""
     s = series
@@ -189,10 +189,10 @@ def plot_path3d(series: FlightSeries, path) -> Path:
     ax.set_zlabel("z (m)")
     ax.legend(loc="upper left")
     _title(fig, "Path", s.label)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-@_styled
+@styled
 def plot_flight(series: FlightSeries, out_dir, prefix: str) -> list[Path]:
     """The paper's Figs 2-10 for one flight: path, attitude, height, controls, rotors, FDI."""
     s, out = series, Path(out_dir)
@@ -219,11 +219,11 @@ def plot_flight(series: FlightSeries, out_dir, prefix: str) -> list[Path]:
     ]
 
 
-@_styled
+@styled
 def plot_rotor_comparison(series_by_mode: dict[str, FlightSeries], out_path,
                           window: tuple[float, float] = (38, 50)) -> Path:
     """Rotor speeds of several reconfiguration modes side by side, zoomed on `window` (s)."""
-    fig, axes = _figure(1, len(series_by_mode), sharey=True)
+    fig, axes = new_figure(1, len(series_by_mode), sharey=True)
     for ax, (mode, s) in zip(axes[0], series_by_mode.items()):
         k = (s.t >= window[0]) & (s.t <= window[1])
         onsets = [f for f in s.fault_onsets if window[0] <= f[0] <= window[1]]
@@ -234,10 +234,10 @@ def plot_rotor_comparison(series_by_mode: dict[str, FlightSeries], out_path,
         ax.set_title(mode)
         ax.set_xlabel("time (s)")
     _title(fig, "Rotor speeds by reconfiguration mode")
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)
 
 
-@_styled
+@styled
 def plot_sweep(losses: Sequence[float], survived_by_mode: dict[str, list[bool]],
                rms_by_mode: dict[str, list[float | None]], out_path, title: str) -> Path:
     """Survival (top) and RMS position error (bottom) against the loss, one line per mode."""
@@ -248,17 +248,17 @@ def plot_sweep(losses: Sequence[float], survived_by_mode: dict[str, list[bool]],
             for i, (mode, v) in enumerate(survived_by_mode.items())]
     rms = [(np.array([np.nan if v is None else v for v in r], dtype=float), mode,
             {"marker": "o"}) for mode, r in rms_by_mode.items()]
-    fig, axes = _figure(2, 1, sharex=True)
+    fig, axes = new_figure(2, 1, sharex=True)
     _draw(axes[0, 0], pct, Panel("outcome", surv))
     _draw(axes[1, 0], pct, Panel("RMS position error (m)", rms))
     axes[0, 0].set_yticks([0, 1], ["crashed /\ndiverged", "survived"])
     axes[0, 0].set_ylim(-0.3, 1.3)
     axes[1, 0].set_xlabel("loss of effectiveness (%)")
     _title(fig, title)
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)
 
 
-@_styled
+@styled
 def plot_divergence(series: FlightSeries, out_path, title: str) -> Path:
     """Position error (log scale) and roll/pitch against time, up to where the record ends."""
     s = series

@@ -381,9 +381,9 @@ def esa_trace(result: TuneResult, wall_s: float) -> Trace:
 def plot_convergence(traces: list[Trace], path: Path, title: str) -> Path:
     from gcs_scripts import figures
 
-    @figures._styled
+    @figures.styled
     def draw():
-        fig, ax = figures._figure()
+        fig, ax = figures.new_figure()
         for t in traces:
             ax[0, 0].step(t.flights, t.best, where="post", label=f"{t.method} (best {t.best[-1]:.3f})")
         ax[0, 0].set_xlabel("simulated flights (step responses)")
@@ -391,7 +391,7 @@ def plot_convergence(traces: list[Trace], path: Path, title: str) -> Path:
         ax[0, 0].grid(alpha=0.3)
         ax[0, 0].legend(loc="lower right")
         fig.suptitle(title, fontsize=9)
-        return figures._save(fig, path)
+        return figures.save_figure(fig, path)
     return draw()
 
 
