@@ -29,12 +29,16 @@ def non_negative(text: str) -> float:
     return v
 
 
-def count(text: str) -> int:
-    """An integer >= 0."""
+def integer(text: str) -> int:
     try:
-        v = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def count(text: str) -> int:
+    """An integer >= 0."""
+    v = integer(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
     return v

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_py.core.config import RECONFIG_MODES
-from gcs_scripts.executors import local_executor
+from gcs_scripts.executors import local_executor, set_task_threads
 
 RESULTS = "results.jsonl"
 PRELOAD = ("sim_bridge.batch", "gcs_scripts.metrics", "gcs_scripts.campaign")   # a worker's imports
@@ -141,9 +141,7 @@ def make_tasks(grid: Grid, points: Sequence[Point], per_task: int = 32) -> list[
 def run_task(task: Task, numba_threads: int | None = None) -> list[dict]:
     """The result lines of a task's flights (deterministic but for `wall_s`)."""
     from gcs_scripts.metrics import clean_json, record_summary
-    if numba_threads is not None:       # 1 in a worker: the workers fill the cores (thread-local in numba)
-        import numba
-        numba.set_num_threads(numba_threads)
+    set_task_threads(numba_threads)
     wall0 = time.perf_counter()
     recs = fly_with_twin([sim_config(task.grid, p) for p in task.points],
                          sim_config(task.grid, task.points[0], faulty=False))

@@ -26,7 +26,7 @@ import math
 import sys
 import time
 
-from gcs_scripts.arg_types import number as _number, positive as _positive
+from gcs_scripts.arg_types import integer, number as _number, positive as _positive
 from gcs_scripts.cmd_fly import LINK_LOST_S, VEHICLE_WAIT_S, VehicleLink, command_name, link_options
 
 KINDS = ("loe", "off", "stuck")
@@ -36,10 +36,7 @@ TIMEOUT_HELP = "wait at most S s for the vehicle (default 10)"
 
 
 def _motor(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    v = integer(text)
     if not 1 <= v <= 4:
         raise argparse.ArgumentTypeError(f"motor must be 1-4: {text!r}")
     return v

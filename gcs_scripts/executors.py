@@ -21,6 +21,15 @@ def local_executor(workers: int | None = None, preload: tuple[str, ...] = ()) ->
     return cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=ctx)
 
 
+def set_task_threads(numba_threads: int | None) -> None:
+    """A task's compiled loops on this many threads (None: leave numba's setting). 1 in a
+    worker: the workers fill the cores. numba's setting is per thread, and Dask runs tasks in
+    threads, so each task sets it."""
+    if numba_threads is not None:
+        import numba
+        numba.set_num_threads(numba_threads)
+
+
 def dask_executor(address: str, timeout_s: float = 20.0):
     """(client, executor) for a Dask distributed scheduler at address."""
     from distributed import Client

@@ -27,6 +27,7 @@ from firmware_py.airframe import load_airframe
 from firmware_py.core.config import C0, K0, CoreConfig, SmcGains
 from firmware_py.files import write_atomic
 from gcs_scripts import esa
+from gcs_scripts.executors import set_task_threads
 from sim_bridge.step_response import fitness as step_fitness, step_responses
 
 CHANNELS = ("z", "phi", "theta", "psi")
@@ -54,9 +55,7 @@ def flights_fitness(cps: np.ndarray, airframe, settings: StepSettings,
                     numba_threads: int | None = None) -> np.ndarray:
     """Eq (45) per channel (B, 4) of the step responses of core vectors cps (B, NCP): one
     batch, in this process or as a task on an executor's worker."""
-    if numba_threads is not None:       # 1 in a worker: the workers fill the cores (thread-local in numba)
-        import numba
-        numba.set_num_threads(numba_threads)
+    set_task_threads(numba_threads)
     s = settings
     t, ref, out = step_responses(cps, airframe, s.duration_s, s.t_step, s.control_hz, s.substeps)
     return step_fitness(t, ref, out)
