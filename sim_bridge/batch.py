@@ -135,8 +135,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
                 noise[i] = rngs[i].standard_normal((k1 - k0, 12))
         _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
              core.poly, cs.integ, cs.v_est, cs.e, cs.x_prev, cs.w_prev, cs.started, cs.f_filt,
-             cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays[:6], faults.eff, faults.stuck,
-             faults.stuck_w, noise, std, base.physics_substeps, base.crash_speed_mps,
+             cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
              base.crash_angle_rad, base.diverge_angle_rad, base.diverge_pos_m, alive, k_end, why, *log)
         if progress:
             progress(k1 * dt, int(alive.sum()))
