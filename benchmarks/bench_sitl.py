@@ -11,10 +11,11 @@ Run: make bench  (or .venv/bin/python benchmarks/bench_sitl.py [--realtime-s 60]
    autopilot control (Vehicle.control: navigator + core), node overhead
    (housekeeping, telemetry), physics (Plant.step), and a UDP round trip between two
    processes with the lockstep fast path.
-3. Real time at speedup 1 for --realtime-s s (a hovering vehicle): the autopilot's
-   period lateness p50 / p99 / max, overruns, and CPU use of each process; beside it
-   the same figures for a bare Python loop sleeping to 2 ms deadlines (the machine's
-   own scheduling noise).
+3. Real time at speedup 1 for --realtime-s s (a hovering vehicle), in each of
+   REALTIME_SETUPS: the autopilot's period lateness p50 / p99 / max, overruns, and CPU use
+   of each process; beside it, in the same seconds, the machine's own floor: the deadlines
+   cyclictest (Debian's rt-tests) misses on each CPU, or where it is not installed a bare
+   Python loop sleeping to 2 ms deadlines, run before.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ import json
 import os
 import platform
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -200,11 +202,50 @@ def sleep_loop_baseline(seconds: float) -> dict:
             "lateness_ms": {"p50": float(p50), "p99": float(p99), "max": float(mx)}}
 
 
-def realtime(tmp: Path, seconds: float, rt_priority: bool = False) -> dict:
-    flag = ("--rt-priority",) if rt_priority else ()
-    with sitl(tmp, lockstep=False, ap_args=flag, sim_args=flag) as s:
+# The real-time configurations measured: plain (the defaults), pinned (each process on a
+# core of its own under SCHED_FIFO, memory locked: how PX4 and ArduPilot run on Linux), and
+# pinned with the clock-polling ticker, to show what the kernel timer saves.
+REALTIME_SETUPS = {
+    "default": ((), ()),
+    "pinned": (("--rt-priority", "--cpu", "1"), ("--rt-priority", "--cpu", "0")),
+    "pinned_poll_clock": (("--rt-priority", "--cpu", "1", "--poll-clock"), ("--rt-priority", "--cpu", "0")),
+}
+
+
+def start_floor(seconds: float) -> subprocess.Popen | None:
+    """cyclictest (Debian's rt-tests), if installed, on each CPU beside the flight: a C loop at
+    the top real-time priority, memory locked, waking at the same 2 ms deadlines. What it
+    misses in the same seconds is the machine's floor (a virtual CPU the host does not run
+    cannot run anything); a deadline it wakes for 2 ms late or more is one our loop would
+    count as an overrun."""
+    if shutil.which("cyclictest") is None:
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    return subprocess.Popen(["cyclictest", "-m", "-q", "-p", "90", "-i", "2000", "-l", str(int(seconds / 0.002)),
+                             "-t", str(len(cpus)), "-a", ",".join(map(str, cpus)), "-h", "30000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+
+def read_floor(proc: subprocess.Popen | None) -> dict | None:
+    if proc is None:
+        return None
+    out, _ = proc.communicate(timeout=120)
+    rows = [list(map(int, line.split())) for line in out.splitlines() if line and not line.startswith("#")]
+    cpus = len(rows[0]) - 1 if rows else 0
+    late = [sum(r[c + 1] for r in rows if r[0] >= 2000) for c in range(cpus)]
+    total = [sum(r[c + 1] for r in rows) for c in range(cpus)]
+    mx = re.search(r"# Max Latencies:(.*)", out)
+    return {"tool": "cyclictest -m -p 90 -i 2000", "per_cpu_late_2ms": late, "per_cpu_samples": total,
+            "per_cpu_fraction": [a / b if b else float("nan") for a, b in zip(late, total)],
+            "per_cpu_max_ms": [int(v) / 1e3 for v in mx.group(1).split()] if mx else None}
+
+
+def realtime(tmp: Path, seconds: float, setup: str) -> dict:
+    ap_flags, sim_flags = REALTIME_SETUPS[setup]
+    with sitl(tmp, lockstep=False, ap_args=ap_flags, sim_args=sim_flags) as s:
         s.heartbeat()
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 2.0) == 0
+        floor = start_floor(seconds)
         end = time.monotonic() + seconds
         stop = threading.Event()
 
@@ -217,15 +258,19 @@ def realtime(tmp: Path, seconds: float, rt_priority: bool = False) -> dict:
         stop.set()
     log = s.logs["autopilot"][1]
     m = re.search(r"overruns (\d+) of (\d+) periods, lateness p50 ([0-9.]+) p99 ([0-9.]+) max ([0-9.]+) ms", log)
-    return {"seconds": seconds, "overruns": int(m.group(1)), "periods": int(m.group(2)),
+    return {"setup": setup, "autopilot_flags": list(ap_flags), "plant_flags": list(sim_flags),
+            "seconds": seconds, "overruns": int(m.group(1)), "periods": int(m.group(2)),
             "overrun_fraction": int(m.group(1)) / int(m.group(2)),
             "lateness_ms": {"p50": float(m.group(3)), "p99": float(m.group(4)), "max": float(m.group(5))},
-            "cpu_autopilot": _cpu(log) / seconds, "cpu_plant": _cpu(s.logs["sim"][1]) / seconds}
+            "cpu_autopilot": _cpu(log) / seconds, "cpu_plant": _cpu(s.logs["sim"][1]) / seconds,
+            "machine_floor": read_floor(floor)}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--realtime-s", type=float, default=60.0, help="real-time run length (0: skip)")
+    p.add_argument("--setups", nargs="+", choices=tuple(REALTIME_SETUPS), default=list(REALTIME_SETUPS),
+                   help="real-time configurations to measure")
     p.add_argument("--json", default=str(ROOT / "out" / "bench_sitl.json"))
     args = p.parse_args(argv)
     out = {"machine": machine(), "load_avg_before": os.getloadavg()}
@@ -236,12 +281,12 @@ def main(argv=None) -> int:
         out["per_period"]["udp_round_trip_us"] = udp_round_trip()
         print("per period:", json.dumps(out["per_period"]))
         if args.realtime_s > 0:
-            out["sleep_loop_baseline"] = sleep_loop_baseline(min(args.realtime_s, 30.0))
-            print("bare sleep loop:", json.dumps(out["sleep_loop_baseline"]))
-            out["realtime"] = realtime(Path(tmp) / "rt", args.realtime_s)
-            print("real time:", json.dumps(out["realtime"]))
-            out["realtime_rt_priority"] = realtime(Path(tmp) / "rt2", args.realtime_s, rt_priority=True)
-            print("real time, --rt-priority:", json.dumps(out["realtime_rt_priority"]))
+            if shutil.which("cyclictest") is None:
+                out["sleep_loop_baseline"] = sleep_loop_baseline(min(args.realtime_s, 30.0))
+                print("bare sleep loop (no cyclictest here):", json.dumps(out["sleep_loop_baseline"]))
+            for setup in args.setups:
+                out[f"realtime_{setup}"] = realtime(Path(tmp) / setup, args.realtime_s, setup)
+                print(f"real time, {setup}:", json.dumps(out[f"realtime_{setup}"]))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
     print(f"written {args.json}")

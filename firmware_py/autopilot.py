@@ -27,7 +27,8 @@ from firmware_py.frames import Home
 from firmware_py.mavlink import ports
 from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.mavlink.udp import add_hil_options, bound_socket, set_realtime_priority, spin_receive
+from firmware_py.realtime import Ticker, add_realtime_options, apply_realtime_options
+from firmware_py.mavlink.udp import add_hil_options, bound_socket, spin_receive
 from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
 from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
 
@@ -35,7 +36,6 @@ log = logging.getLogger("aftc.autopilot")
 
 BATCH_S = 0.005          # lockstep: longest a ground-station frame waits for company (wall)
 BATCH_BYTES = 1400       # fits a loopback or Ethernet MTU
-SLEEP_MARGIN_S = 1.2e-3  # real time: wake this early (epoll's ms rounding + wake-up latency)
 
 
 class UserError(Exception):
@@ -86,6 +86,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                                       "(default ~/.local/state/aftc-sitl/instance-N)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
     add_hil_options(p)
+    add_realtime_options(p)
+    p.add_argument("--poll-clock", action="store_true",
+                   help="real time: time the control loop by sleeping and polling the clock "
+                        "instead of a kernel timer (as it does anyway off Linux)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     add_param_arguments(p)
     args = p.parse_args(argv)
@@ -199,8 +203,7 @@ class Shell:
                              self.table, links, hil, loop.time(), time.time())
         node.vehicle.warm_up()             # compiled kernels loaded before the clock starts
         gc.freeze()                        # start-up objects out of the collector's way: shorter pauses
-        if self.args.rt_priority and not self.lockstep:
-            set_realtime_priority("aftc-autopilot")
+        apply_realtime_options(self.args, "aftc-autopilot")
         node.on_params_changed = self._save_params
         node.on_signing_key = self._save_key
         self.node = node
@@ -290,30 +293,19 @@ class Shell:
                 flush(force=True)
 
         async def control():
-            period = node.dt / self.speedup
-            start = loop.time()
-            n = 0
-            while True:
-                n += 1
-                target = start + n * period
-                # epoll sleeps in whole milliseconds, rounded up: sleep to just short of
-                # the target, then poll the clock for the rest (well under a millisecond).
-                delay = target - loop.time() - SLEEP_MARGIN_S
-                if delay > 0:
-                    await asyncio.sleep(delay)
-                while loop.time() < target:
-                    pass
-                now = loop.time()
-                late = now - target
-                if late > period:                      # missed whole periods: skip, never burst
-                    skipped = int(late / period)
-                    self.overruns += skipped
-                    n += skipped
-                self.periods += 1
-                if len(self.lateness) < 1_000_000:
-                    self.lateness.append(late)
-                node.tick(now)
-                flush()
+            ticker = Ticker(node.dt / self.speedup, loop.time(), use_timerfd=not self.args.poll_clock)
+            log.info("control loop at %.0f Hz on a %s ticker", 1 / ticker.period, ticker.kind)
+            try:
+                while True:
+                    late, due = await ticker.wait()
+                    self.overruns += due - 1          # missed whole periods: skipped, never burst
+                    self.periods += 1
+                    if len(self.lateness) < 1_000_000:
+                        self.lateness.append(late)
+                    node.tick(loop.time())
+                    flush()
+            finally:
+                ticker.close()
 
         class _Stop(Exception):
             pass

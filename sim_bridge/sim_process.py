@@ -32,7 +32,8 @@ import numpy as np
 
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
-from firmware_py.mavlink.udp import SPIN_S, add_hil_options, bound_socket, set_realtime_priority, spin_receive
+from firmware_py.realtime import add_realtime_options, apply_realtime_options
+from firmware_py.mavlink.udp import SPIN_S, add_hil_options, bound_socket, spin_receive
 from sim_bridge.faults import MotorFault
 from sim_bridge.hil_server import HilServer
 from sim_bridge.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -148,6 +149,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--airframe", type=_airframe, default="pelican",
                    help="airframe name or JSON file, the plant's truth (default pelican)")
     add_hil_options(p)
+    add_realtime_options(p)
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
     return p
 
@@ -255,8 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     # Load the compiled kernel now, not on the first step (~0.4 s) with the clock running.
     Plant(args.airframe).step(np.zeros(4))
-    if args.rt_priority and not args.lockstep:
-        set_realtime_priority("aftc-sim")
+    apply_realtime_options(args, "aftc-sim")
     busy: list = []
     try:
         why = asyncio.run(_serve(server, args.bind, autopilot, busy, args.hil_poll_us * 1e-6))

@@ -494,7 +494,8 @@ def test_real_time_with_duration_over_udp():
 
 
 @pytest.mark.parametrize("args", [["--rate", "abc"], ["--fault", "9:0.5@1"], ["--lockstep", "--speedup", "2"],
-                                  ["--start", "0,0,-1,0"], ["--noise-std", "pos=-1"], ["--bogus"]])
+                                  ["--start", "0,0,-1,0"], ["--noise-std", "pos=-1"], ["--cpu", "4096"],
+                                  ["--bogus"]])
 def test_bad_cli_argument_is_one_line_and_exit_2(args):
     r = subprocess.run([sys.executable, "-m", "sim_bridge.sim_process", *args], cwd=ROOT,
                        capture_output=True, text=True, timeout=30)

@@ -609,6 +609,8 @@ def _bad_argument_cases(tmp_path: Path, busy: str) -> dict[str, list[str]]:
         "gains: no such file": ["--gains", str(gains / "missing.json")],
         "gcs-bind in use": ["--gcs-bind", busy, "--api-bind", free[0], "--hil-bind", free[1]],
         "hil-bind in use": ["--gcs-bind", free[0], "--api-bind", free[1], "--hil-bind", busy],
+        "cpu not a number": ["--cpu", "one"],
+        "cpu not ours": ["--cpu", "4096"],
         "unknown flag": ["--frobnicate"],
     }
 

@@ -11,14 +11,10 @@ ground-station traffic, timers and signals are served every few milliseconds.
 from __future__ import annotations
 
 import argparse
-import logging
 import math
-import os
 import socket
 import time
 from collections.abc import Callable
-
-RT_PRIORITY = 10          # SCHED_FIFO priority, low among real-time ones (kernel threads: 50)
 
 SPIN_S = 1e-3
 MAX_BURST = 40
@@ -58,17 +54,6 @@ def spin_receive(sock: socket.socket, handle: Callable[[bytes, tuple], None],
     return handled
 
 
-def set_realtime_priority(name: str) -> bool:
-    """SCHED_FIFO for this process (real-time runs only: never with the lockstep poll, which
-    would then starve its partner). False, with a warning, where the OS refuses."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return True
-    except (AttributeError, PermissionError, OSError) as err:
-        logging.getLogger(name).warning("real-time priority refused (%s); running without", err)
-        return False
-
-
 def _poll_us(text: str) -> float:
     try:
         v = float(text)
@@ -80,9 +65,7 @@ def _poll_us(text: str) -> float:
 
 
 def add_hil_options(p: argparse.ArgumentParser) -> None:
-    """The HIL-link timing options both process shells take (--hil-poll-us, --rt-priority)."""
+    """The HIL-link option both process shells take (--hil-poll-us)."""
     p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
                    help="lockstep: poll the HIL socket this long after sending (0: never; "
                         "use 0 when more SITL processes run than there are cores)")
-    p.add_argument("--rt-priority", action="store_true",
-                   help="real time: run under SCHED_FIFO (as PX4 on Linux), if the OS allows it")
