@@ -207,8 +207,8 @@ def sleep_loop_baseline(seconds: float) -> dict:
 # pinned with the clock-polling ticker, to show what the kernel timer saves.
 REALTIME_SETUPS = {
     "default": ((), ()),
-    "pinned": (("--rt-priority", "--cpu", "1"), ("--rt-priority", "--cpu", "0")),
-    "pinned_poll_clock": (("--rt-priority", "--cpu", "1", "--poll-clock"), ("--rt-priority", "--cpu", "0")),
+    "pinned": (("--rt-priority", "--cpu", "0"), ("--rt-priority", "--cpu", "1")),
+    "pinned_poll_clock": (("--rt-priority", "--cpu", "0", "--poll-clock"), ("--rt-priority", "--cpu", "1")),
 }
 
 
