@@ -3,6 +3,7 @@
     aftc sitl --mission helix --fault 1:0.55@40 --lockstep --out out/sitl
     aftc sitl --mission square --instances 3 --fault 0=1:0.55@40 --fault 1=2:0.3@30 ...
     aftc sitl --speedup 1 --no-script          # the two processes, for QGroundControl / MAVProxy
+    aftc sitl --speedup 1 --rt --no-script     # the same, each on a CPU of its own, SCHED_FIFO
 
 Writes, per vehicle, DIR/vehicleN/: flight.tlog (mavlogdump.py and MAVExplorer read it),
 summary.json (the keys of `aftc simulate`), the figures, processes.log; and DIR/report.md.
@@ -44,6 +45,9 @@ def add_parser(sub) -> None:
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="as fast as the CPUs allow (default)")
     clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time times X")
+    p.add_argument("--rt", action="store_true",
+                   help="real time: each process on a CPU of its own under SCHED_FIFO (the "
+                        "processes' --cpu and --rt-priority), as PX4 and ArduPilot run on Linux")
     p.add_argument("--instances", type=int, default=1, help="vehicles at once (default 1)")
     p.add_argument("--first-instance", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -90,6 +94,8 @@ def run(args) -> int:
     speedup = 1.0 if lockstep else args.speedup
     if not (math.isfinite(speedup) and 0.01 <= speedup <= 100):
         raise UserError("--speedup must be within [0.01, 100]")
+    if args.rt and lockstep:
+        raise UserError("--rt is for real time (--speedup X): a lockstep pair polls each other")
     if not (math.isfinite(args.max_time) and args.max_time > 0):
         raise UserError("--max-time must be > 0")
     for f in args.fault:
@@ -109,7 +115,7 @@ def run(args) -> int:
     faults = tuple(tuple(f for i, f in args.fault if i is None or i == k) for k in range(args.instances))
     sc = Scenario(mission=items, mission_name=args.mission, start=start, faults=faults,
                   params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,
-                  instances=args.instances, first_instance=args.first_instance, max_sim_s=args.max_time)
+                  realtime_scheduling=args.rt, instances=args.instances, first_instance=args.first_instance, max_sim_s=args.max_time)
     t0 = time.monotonic()
     with _sigterm_interrupts():
         results = run_scenario(sc, out)
@@ -220,7 +226,7 @@ def _fmt(v) -> str:
 
 
 def _interactive(args, lockstep: bool, speedup: float, params, out: Path) -> int:
-    from gcs_scripts.processes import default_ports, early_failure, start_vehicle
+    from gcs_scripts.processes import default_ports, early_failure, realtime_args, start_vehicle
 
     faults = [(i, f) for i, f in args.fault]
     vehicles = []
@@ -231,6 +237,9 @@ def _interactive(args, lockstep: bool, speedup: float, params, out: Path) -> int
             inst = args.first_instance + k
             sim_args = [a for i, f in faults if i is None or i == k for a in ("--fault", str(f))]
             ap_args = [a for name, value in params for a in ("--param", f"{name}={value}")]
+            if args.rt:
+                rt_ap, rt_sim = realtime_args(k)
+                ap_args, sim_args = ap_args + rt_ap, sim_args + rt_sim
             vehicles.append(start_vehicle(inst, data_dir=out / f"vehicle{ports.sysid_of(inst)}" / "autopilot-data",
                                           lockstep=lockstep, speedup=speedup, port_map=default_ports(inst),
                                           autopilot_args=ap_args, sim_args=sim_args))

@@ -6,6 +6,7 @@ an error or a Ctrl-C never leaves strays behind.
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -81,6 +82,15 @@ def start_sim(instance: int, port_map: dict, *, lockstep: bool = True, speedup: 
         [sys.executable, "-m", "sim_bridge.sim_process", "--instance", str(instance),
          *_clock(lockstep, speedup), "--autopilot", f"127.0.0.1:{port_map['hil']}", *args],
         log, cwd)
+
+
+def realtime_args(k: int) -> tuple[list[str], list[str]]:
+    """Flags for the k-th vehicle of a real-time run to be scheduled as PX4 and ArduPilot run
+    on Linux: SCHED_FIFO with memory locked, and a CPU each, autopilot and plant on
+    different CPUs, round robin over the CPUs this process may use. (autopilot, plant)."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+    ap, sim = cpus[(2 * k) % len(cpus)], cpus[(2 * k + 1) % len(cpus)]
+    return ["--rt-priority", "--cpu", str(ap)], ["--rt-priority", "--cpu", str(sim)]
 
 
 def start_vehicle(instance: int, *, data_dir: Path, lockstep: bool = True, speedup: float = 1.0,

@@ -26,7 +26,7 @@ from firmware_py.mavlink import ports
 from firmware_py.mavlink.dialect import aftc
 from gcs_scripts.command_client import run_command
 from gcs_scripts.connection import connect
-from gcs_scripts.processes import VehicleProcesses, default_ports, early_failure, start_vehicle
+from gcs_scripts.processes import VehicleProcesses, default_ports, early_failure, realtime_args, start_vehicle
 
 HEARD_TIMEOUT_S = 30.0
 PROGRESS_LINE_S = 2.0         # without a terminal, a progress line this often (wall s)
@@ -47,6 +47,7 @@ class Scenario:
     params: tuple = ()                   # (("NAME", value), ...) for every autopilot
     lockstep: bool = True
     speedup: float = 1.0
+    realtime_scheduling: bool = False    # real time: each process on a CPU of its own, SCHED_FIFO
     instances: int = 1
     first_instance: int = 0
     max_sim_s: float = 600.0             # safety limit of simulated time
@@ -206,6 +207,9 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
                 # the partner needs, so wait in epoll
                 ap_args += ["--hil-poll-us", "0"]
                 sim_args = sim_args + ["--hil-poll-us", "0"]
+            if sc.realtime_scheduling:
+                rt_ap, rt_sim = realtime_args(k)
+                ap_args, sim_args = ap_args + rt_ap, sim_args + rt_sim
             vehicles.append(start_vehicle(inst, data_dir=data, lockstep=sc.lockstep, speedup=sc.speedup,
                                           port_map=default_ports(inst), autopilot_args=ap_args,
                                           sim_args=sim_args))

@@ -48,6 +48,7 @@ PORT_INSTANCE = 65
 SIGNAL_INSTANCE = 66                 # 66, 67, 68
 MAVPROXY_INSTANCE = 69               # on free ports; only its system id comes from it
 UNFLYABLE_INSTANCE = 70
+RT_INSTANCE = 71
 
 
 # What the `aftc` console script runs. (Not `python -m gcs_scripts.cli`: run as __main__, that
@@ -300,6 +301,7 @@ def _bad_mission(tmp_path: Path) -> Path:
     pytest.param(["--instances", "11", "--first-instance", "0"], r"vehicle 11's API link would be UDP 14550",
                  id="api-port-14550"),
     pytest.param(["--speedup", "0"], r"--speedup must be within", id="speedup-0"),
+    pytest.param(["--rt"], r"--rt is for real time", id="rt-in-lockstep"),
     pytest.param(["--param", "MIS_SPEED"], r"--param 'MIS_SPEED': expected NAME=VALUE", id="param-no-value"),
 ])
 def test_mistakes_give_one_clear_line(tmp_path, args, needle):
@@ -403,6 +405,50 @@ def test_interrupting_a_run_stops_everything_and_keeps_the_log(tmp_path, how):
     assert sum(m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == sysid for m in msgs) > 50
     flight = read_flight(tlog)                    # and it still plots
     assert flight.sysid == sysid and flight.sim_time_s > 1.0
+
+
+def _may_set_fifo() -> bool:
+    child = subprocess.Popen(["sleep", "5"])
+    try:
+        os.sched_setscheduler(child.pid, os.SCHED_FIFO, os.sched_param(1))
+        return True
+    except PermissionError:
+        return False
+    finally:
+        child.kill()
+        child.wait(timeout=5)
+
+
+@pytest.mark.timeout(60)
+def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
+    """aftc sitl --speedup 1 --rt: autopilot and plant each pinned to a CPU, different ones
+    where there are two, under SCHED_FIFO where the OS allows it (else running, warned)."""
+    proc = subprocess.Popen([*AFTC, "sitl", "--speedup", "1", "--rt", "--no-script",
+                             "--first-instance", str(RT_INSTANCE), "--out", str(tmp_path / "out")],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline, found = time.monotonic() + 30, []
+        while len(found) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            found = sitl_processes(RT_INSTANCE)
+            time.sleep(0.2)
+        assert len(found) == 2, found
+        time.sleep(3.0)                         # both past start-up (the kernels loaded)
+        cpus, fifo = {}, {}
+        for line in sitl_processes(RT_INSTANCE):
+            pid = int(line.split()[0])
+            kind = "sim" if ("sim_bridge.sim_process" in line or "aftc-sim" in line) else "autopilot"
+            cpus[kind] = os.sched_getaffinity(pid)
+            fifo[kind] = os.sched_getscheduler(pid) == os.SCHED_FIFO
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    assert len(cpus["autopilot"]) == 1 and len(cpus["sim"]) == 1, cpus
+    if len(os.sched_getaffinity(0)) >= 2:
+        assert cpus["autopilot"] != cpus["sim"], cpus
+    assert fifo == ({"autopilot": True, "sim": True} if _may_set_fifo() else {"autopilot": False, "sim": False})
+    assert "Traceback" not in out + err
+    assert no_strays([RT_INSTANCE]) == []
 
 
 # ---- 4. aftc plot on MAVProxy's log --------------------------------------------------------
