@@ -256,6 +256,8 @@ class Shell:
         def handle_hil(data, addr):
             t0 = time.perf_counter()
             node.receive_hil(data, addr, loop.time())
+            for link, frame, dest in node.answer_to_send():   # the plant steps meanwhile
+                send(link, frame, dest)
             flush()
             self.hil_busy_s += time.perf_counter() - t0
 

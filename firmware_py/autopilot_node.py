@@ -98,6 +98,8 @@ class AutopilotNode:
         self.commands = CommandDispatcher(cfg.sysid, COMPID)
         self.streams = StreamScheduler()
         self._out: list[tuple[Link, bytes, Addr]] = []
+        self._answer: list[tuple[Link, bytes, Addr]] = []    # motor commands for the plant
+        self._period_rest: tuple[float, float] | None = None  # lockstep: telemetry still to do
         self._wall0 = self._wall_last = wall_now
         self._link_now = 0.0
         self._sim_last = 0.0
@@ -145,6 +147,7 @@ class AutopilotNode:
 
     # ---- input: ground stations --------------------------------------------------
     def receive_gcs(self, link: Link, data: bytes, addr: Addr, wall: float) -> None:
+        self._finish_period()
         self._advance(wall)
         for msg in link.receive(data, addr, wall):
             self._on_gcs_message(link, msg, wall)
@@ -205,6 +208,7 @@ class AutopilotNode:
 
     # ---- input: the plant ----------------------------------------------------------
     def receive_hil(self, data: bytes, addr: Addr, wall: float) -> None:
+        self._finish_period()
         v = self.vehicle
         try:
             fast = hil.decode_odometry(data, None if v.x is None else float(v.x[10]))
@@ -272,8 +276,22 @@ class AutopilotNode:
             self._last_t_usec, self._last_armed = t_usec, v.armed
             self.ticks += 1
         self._send_actuators(t_usec)
-        self._advance(wall, t_usec / 1e6)
-        self._after_control(wall)
+        # The rest of the period (telemetry) waits until the shell has sent the answer
+        # (answer_to_send): the plant then steps while this node does it.
+        self._period_rest = (wall, t_usec / 1e6)
+
+    def _finish_period(self) -> None:
+        if self._period_rest is not None:
+            wall, t = self._period_rest
+            self._period_rest = None
+            self._advance(wall, t)
+            self._after_control(wall)
+
+    def answer_to_send(self) -> list[tuple[Link, bytes, Addr]]:
+        """Only the motor commands the last state asked for: in lockstep a shell sends them
+        before the rest (datagrams_to_send), so the plant steps while the node works on."""
+        out, self._answer = self._answer, []
+        return out
 
     def tick(self, wall: float) -> None:
         """One real-time control period (the shell calls it on its schedule)."""
@@ -293,7 +311,7 @@ class AutopilotNode:
             return
         frame = hil.encode_actuators(self.hil.mav, t_usec, self._w, self.cfg.airframe.omega_max_rad_s,
                                      self.vehicle.armed, self.cfg.lockstep)
-        self._out.append((self.hil, frame, self.plant_addr))
+        self._answer.append((self.hil, frame, self.plant_addr))
 
     def _to_plant(self, frame: bytes) -> None:
         if self.plant_addr is None:
@@ -377,6 +395,7 @@ class AutopilotNode:
     # ---- periodic work --------------------------------------------------------------
     def service(self, wall: float) -> None:
         """Timers, telemetry and failsafes; called by the shell at least every SERVICE_PERIOD_S."""
+        self._finish_period()
         self._advance(wall)
         self._housekept = wall
         self._housekeeping(wall)
@@ -490,7 +509,9 @@ class AutopilotNode:
                     self._out.append((link, frame, dest))
 
     def datagrams_to_send(self) -> list[tuple[Link, bytes, Addr]]:
-        out, self._out = self._out, []
+        """Everything to send, the plant's answer first; finishes the period's work first."""
+        self._finish_period()
+        out, self._answer, self._out = self._answer + self._out, [], []
         return out
 
     def get_timer(self, wall: float) -> float:
