@@ -202,13 +202,14 @@ def sleep_loop_baseline(seconds: float) -> dict:
             "lateness_ms": {"p50": float(p50), "p99": float(p99), "max": float(mx)}}
 
 
-# The real-time configurations measured: plain (the defaults), pinned (each process on a
-# core of its own under SCHED_FIFO, memory locked: how PX4 and ArduPilot run on Linux), and
-# pinned with the clock-polling ticker, to show what the kernel timer saves.
+# The real-time configurations measured: plain (the defaults: kernel timer, unpinned, normal
+# priority); pinned, as `aftc sitl --rt` runs them and PX4 and ArduPilot run on Linux (each
+# process on a CPU of its own under SCHED_FIFO, memory locked, the autopilot polling the clock
+# for the last 1.2 ms of each period); and pinned on the kernel timer, which sleeps instead.
 REALTIME_SETUPS = {
     "default": ((), ()),
-    "pinned": (("--rt-priority", "--cpu", "0"), ("--rt-priority", "--cpu", "1")),
-    "pinned_poll_clock": (("--rt-priority", "--cpu", "0", "--poll-clock"), ("--rt-priority", "--cpu", "1")),
+    "pinned": (("--rt-priority", "--cpu", "0", "--poll-clock"), ("--rt-priority", "--cpu", "1")),
+    "pinned_timer": (("--rt-priority", "--cpu", "0"), ("--rt-priority", "--cpu", "1")),
 }
 
 

@@ -88,8 +88,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     add_hil_options(p)
     add_realtime_options(p)
     p.add_argument("--poll-clock", action="store_true",
-                   help="real time: time the control loop by sleeping and polling the clock "
-                        "instead of a kernel timer (as it does anyway off Linux)")
+                   help="real time: poll the clock for the last 1.2 ms of each period instead of "
+                        "sleeping to the deadline on a kernel timer: half a core, steadier "
+                        "on a VM (what it does anyway off Linux)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     add_param_arguments(p)
     args = p.parse_args(argv)

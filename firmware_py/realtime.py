@@ -5,9 +5,12 @@ answered once, late ones counted and skipped, never burst through. On Linux it i
 periodic timerfd that the event loop waits on like a socket: the kernel's hrtimer wakes
 the loop TIMER_LEAD_S before each deadline (its wake-up takes 40-90 us here) and the
 ticker polls the clock for the rest, so the process sleeps for most of the period.
-Elsewhere it sleeps to POLL_MARGIN_S short of the deadline (the event loop's selector
-sleeps in whole milliseconds, rounded up) and polls for the rest, which keeps a core about
-half busy at 500 Hz.
+Elsewhere, or when asked (use_timerfd=False, the autopilot's --poll-clock), it sleeps to
+POLL_MARGIN_S short of the deadline (the event loop's selector sleeps in whole milliseconds,
+rounded up) and polls for the rest, which keeps a core about half busy at 500 Hz. For a
+process with a core to itself that buys steadier figures on a virtual machine, whose host
+wakes a sleeping vCPU late more often than it preempts a running one (docs/performance.md:
+1.8x the machine's own floor against 2.0x, median of 7 and 11 runs).
 """
 from __future__ import annotations
 

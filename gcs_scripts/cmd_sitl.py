@@ -46,8 +46,9 @@ def add_parser(sub) -> None:
     clock.add_argument("--lockstep", action="store_true", help="as fast as the CPUs allow (default)")
     clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time times X")
     p.add_argument("--rt", action="store_true",
-                   help="real time: each process on a CPU of its own under SCHED_FIFO (the "
-                        "processes' --cpu and --rt-priority), as PX4 and ArduPilot run on Linux")
+                   help="real time: each process on a CPU of its own under SCHED_FIFO, as PX4 "
+                        "and ArduPilot run on Linux (the processes' --cpu and --rt-priority; the "
+                        "autopilot's --poll-clock)")
     p.add_argument("--instances", type=int, default=1, help="vehicles at once (default 1)")
     p.add_argument("--first-instance", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",

@@ -87,10 +87,15 @@ def start_sim(instance: int, port_map: dict, *, lockstep: bool = True, speedup: 
 def realtime_args(k: int) -> tuple[list[str], list[str]]:
     """Flags for the k-th vehicle of a real-time run to be scheduled as PX4 and ArduPilot run
     on Linux: SCHED_FIFO with memory locked, and a CPU each, autopilot and plant on
-    different CPUs, round robin over the CPUs this process may use. (autopilot, plant)."""
+    different CPUs, round robin over the CPUs this process may use. (autopilot, plant).
+
+    The autopilot also polls the clock for the last 1.2 ms of each period rather than sleep
+    to its deadline on the kernel timer: half of its CPU, for steadier figures on a virtual
+    machine (all 7 runs of docs/performance.md within 0.08-0.13 % overruns, the timer's 11
+    within 0.03-0.35 %)."""
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
     ap, sim = cpus[(2 * k) % len(cpus)], cpus[(2 * k + 1) % len(cpus)]
-    return ["--rt-priority", "--cpu", str(ap)], ["--rt-priority", "--cpu", str(sim)]
+    return ["--rt-priority", "--cpu", str(ap), "--poll-clock"], ["--rt-priority", "--cpu", str(sim)]
 
 
 def start_vehicle(instance: int, *, data_dir: Path, lockstep: bool = True, speedup: float = 1.0,

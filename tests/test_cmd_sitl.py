@@ -439,6 +439,8 @@ def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
             pid = int(line.split()[0])
             kind = "sim" if ("sim_bridge.sim_process" in line or "aftc-sim" in line) else "autopilot"
             cpus[kind] = os.sched_getaffinity(pid)
+            if kind == "autopilot":
+                assert "--poll-clock" in line, line
             fifo[kind] = os.sched_getscheduler(pid) == os.SCHED_FIFO
     finally:
         proc.send_signal(signal.SIGINT)
