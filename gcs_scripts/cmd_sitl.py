@@ -14,7 +14,9 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -97,6 +99,9 @@ def run(args) -> int:
         raise UserError("--speedup must be within [0.01, 100]")
     if args.rt and lockstep:
         raise UserError("--rt is for real time (--speedup X): a lockstep pair polls each other")
+    if args.rt and 2 * args.instances > len(os.sched_getaffinity(0)):
+        sys.stderr.write(f"aftc sitl: --rt: {2 * args.instances} processes on "
+                         f"{len(os.sched_getaffinity(0))} CPUs must share them; expect more overruns\n")
     if not (math.isfinite(args.max_time) and args.max_time > 0):
         raise UserError("--max-time must be > 0")
     for f in args.fault:
