@@ -44,6 +44,7 @@ from firmware_py.mavlink.dialect import aftc  # noqa: E402
 from firmware_py.mavlink.link import Link  # noqa: E402
 from firmware_py.mavlink.params import ParamTable  # noqa: E402
 from firmware_py.parameters import PARAMS  # noqa: E402
+from firmware_py.realtime import usable_cpus  # noqa: E402
 from gcs_scripts.missions import helix_mission  # noqa: E402
 from sim_bridge.plant import Plant, initial_state  # noqa: E402
 from sitl import sitl  # noqa: E402
@@ -221,7 +222,7 @@ def start_floor(seconds: float) -> subprocess.Popen | None:
     count as an overrun."""
     if shutil.which("cyclictest") is None:
         return None
-    cpus = sorted(os.sched_getaffinity(0))
+    cpus = usable_cpus()
     return subprocess.Popen(["cyclictest", "-m", "-q", "-p", "90", "-i", "2000", "-l", str(int(seconds / 0.002)),
                              "-t", str(len(cpus)), "-a", ",".join(map(str, cpus)), "-h", "30000"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

@@ -169,14 +169,21 @@ def apply_realtime_options(args: argparse.Namespace, name: str) -> None:
         set_realtime_priority(name)
 
 
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on, in order (all of them where the OS cannot say)."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
 def _cpu(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a CPU number: {text!r}") from None
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set(range(os.cpu_count() or 1))
+    cpus = usable_cpus()
     if v not in cpus:
-        raise argparse.ArgumentTypeError(f"CPU {v} is not available (have {sorted(cpus)})")
+        raise argparse.ArgumentTypeError(f"CPU {v} is not available (have {cpus})")
     return v
 
 

@@ -14,7 +14,6 @@ import argparse
 import contextlib
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -23,6 +22,7 @@ from pathlib import Path
 
 from firmware_py.files import write_atomic
 from firmware_py.mavlink import ports
+from firmware_py.realtime import usable_cpus
 
 
 def _fault_arg(text: str):
@@ -99,9 +99,9 @@ def run(args) -> int:
         raise UserError("--speedup must be within [0.01, 100]")
     if args.rt and lockstep:
         raise UserError("--rt is for real time (--speedup X): a lockstep pair polls each other")
-    if args.rt and 2 * args.instances > len(os.sched_getaffinity(0)):
+    if args.rt and 2 * args.instances > (n_cpus := len(usable_cpus())):
         sys.stderr.write(f"aftc sitl: --rt: {2 * args.instances} processes on "
-                         f"{len(os.sched_getaffinity(0))} CPUs must share them; expect more overruns\n")
+                         f"{n_cpus} CPUs must share them; expect more overruns\n")
     if not (math.isfinite(args.max_time) and args.max_time > 0):
         raise UserError("--max-time must be > 0")
     for f in args.fault:

@@ -6,7 +6,6 @@ an error or a Ctrl-C never leaves strays behind.
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from firmware_py.mavlink import ports
+from firmware_py.realtime import usable_cpus
 
 STOP_GRACE_S = 5.0
 
@@ -93,7 +93,7 @@ def realtime_args(k: int) -> tuple[list[str], list[str]]:
     to its deadline on the kernel timer: half of its CPU, for steadier figures on a virtual
     machine (all 7 runs of docs/performance.md within 0.08-0.13 % overruns, the timer's 11
     within 0.03-0.35 %)."""
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+    cpus = usable_cpus()
     ap, sim = cpus[(2 * k) % len(cpus)], cpus[(2 * k + 1) % len(cpus)]
     return ["--rt-priority", "--cpu", str(ap), "--poll-clock"], ["--rt-priority", "--cpu", str(sim)]
 
