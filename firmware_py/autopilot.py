@@ -5,7 +5,10 @@ the node's next deadline, and in real time a control loop scheduled on
 start + n * period that counts overruns and never bursts to catch up. In lockstep
 there is no loop: each plant state is answered inside the datagram callback.
 SIGINT / SIGTERM stop everything, the parameter file already being up to date
-(written atomically on every change).
+(written atomically on every change). While signing, the links' signing timestamp is
+stored every SIGNING_SAVE_S and at exit, and a restart starts from the larger of it
+and the clock (the spec's rule: a ground station that saw timestamps ahead of our
+clock would otherwise refuse what we send after a restart).
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ log = logging.getLogger("aftc.autopilot")
 
 BATCH_S = 0.005          # lockstep: longest a ground-station frame waits for company (wall)
 BATCH_BYTES = 1400       # fits a loopback or Ethernet MTU
+SIGNING_SAVE_S = 10.0    # wall: the signing timestamp is stored this often (spec: ≥ once a minute)
 
 
 class UserError(Exception):
@@ -143,6 +147,8 @@ class Shell:
         self.data_dir = _data_dir(args)
         self.params_path = self.data_dir / "params.json"
         self.key_path = self.data_dir / "signing_key"
+        self.stamp_path = self.data_dir / "signing_timestamp"
+        self._stamp_saved = 0
         self.table = ParamTable(PARAMS)
         for warning in self.table.load(self.params_path):
             log.warning("%s", warning)
@@ -189,6 +195,25 @@ class Shell:
         except OSError as err:
             log.error("cannot save the signing key: %s", err)
 
+    def _stored_stamp(self) -> int:
+        try:
+            return int(self.stamp_path.read_text().strip())
+        except FileNotFoundError:
+            return 0
+        except (OSError, ValueError) as err:
+            log.warning("%s: unreadable signing timestamp, the clock's used (%s)", self.stamp_path, err)
+            return 0
+
+    def _save_stamp(self, links: list[Link]) -> None:
+        stamp = max(link.signing_timestamp for link in links)
+        if stamp <= self._stamp_saved:
+            return
+        try:
+            write_atomic(self.stamp_path, f"{stamp}\n")
+            self._stamp_saved = stamp
+        except OSError as err:
+            log.error("cannot save the signing timestamp: %s", err)
+
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         self.data_dir.mkdir(parents=True, exist_ok=True)
@@ -197,7 +222,7 @@ class Shell:
         if self.api_peer is not None:
             links.append(Link("api", self.sysid, COMPID, 1, self.api_peer))
         hil = Link("hil", self.sysid, COMPID, 2, None)
-        stamp = signing_timestamp(time.time())
+        stamp = max(signing_timestamp(time.time()), self._stored_stamp())
         for link in links:
             link.set_key(self.key, stamp)
         node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup),
@@ -295,6 +320,11 @@ class Shell:
                 node.service(loop.time())
                 flush(force=True)
 
+        async def keep_signing_timestamp():
+            while True:
+                await asyncio.sleep(SIGNING_SAVE_S)
+                self._save_stamp(links)
+
         async def control():
             ticker = Ticker(node.dt / self.speedup, loop.time(), use_timerfd=not self.args.poll_clock)
             log.info("control loop at %.0f Hz on a %s ticker", 1 / ticker.period, ticker.kind)
@@ -316,6 +346,7 @@ class Shell:
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(service())
+                tg.create_task(keep_signing_timestamp())
                 if not self.lockstep:
                     tg.create_task(control())
                 await stop.wait()
@@ -325,6 +356,7 @@ class Shell:
         finally:
             for tr in transports.values():
                 tr.close()
+            self._save_stamp(links)
 
     def summary(self) -> str:
         node = getattr(self, "node", None)
@@ -344,8 +376,12 @@ class Shell:
             hil = link is node.hil
             bad = s.bad_frames + (node.stats["bad_states"] if hil else 0)
             foreign = s.not_for_us + (node.stats["foreign"] if hil else 0)
+            signing = [f"{reason} {n}" for reason, n in sorted(s.refused.items())]
+            if s.accepted_unsigned:
+                signing.append(f"unsigned let through {s.accepted_unsigned}")
             parts.append(f"{link.name}: rx {s.received} tx {s.sent} bad {bad} "
-                         f"badsig {s.bad_signature} unknown {s.unknown_ids} foreign {foreign}")
+                         f"badsig {s.bad_signature} unknown {s.unknown_ids} foreign {foreign}"
+                         + (f" ({'; '.join(signing)})" if signing else ""))
         return "aftc-autopilot: " + ", ".join(parts)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pymavlink import mavutil
 
 from firmware_py.mavlink.dialect import aftc
-from firmware_py.mavlink.link import signing_key
+from firmware_py.mavlink.link import enforce_signing_rules, signing_key
 
 GCS_SYSID = 255
 GCS_COMPID = aftc.MAV_COMP_ID_MISSIONPLANNER
@@ -45,10 +45,14 @@ class StatusTextChunks:
 
 def connect(address: str, *, source_system: int = GCS_SYSID, source_component: int = GCS_COMPID,
             key: str | None = None):
-    """mavutil connection to `address` (e.g. 'udpin:127.0.0.1:14550'), signing if a key is given."""
+    """mavutil connection to `address` (e.g. 'udpin:127.0.0.1:14550'), signing if a key is given.
+
+    Signed frames are checked by the vehicle's rules (link.check_signed_frame), also when
+    signing is set up later: a forged frame cannot lock this station out of a stream."""
     use_dialect()
     conn = mavutil.mavlink_connection(address, source_system=source_system,
                                       source_component=source_component, autoreconnect=False)
+    enforce_signing_rules(conn.mav)
     if key is not None:
         conn.setup_signing(signing_key(key), sign_outgoing=True)   # timestamp: now, per the spec
     conn.message_hooks.append(StatusTextChunks())

@@ -5,15 +5,21 @@ its own pymavlink codec (sequence numbers and signing are per link), the peers i
 sends to (the configured one plus whoever talked to it lately, as PX4 answers the
 address a GCS writes from), and counters of what it had to drop.
 
-Signing (MAVLink 2): with a key, outgoing frames are signed and incoming frames
-must carry a valid signature; unsigned and badly signed frames are dropped and
-counted (pymavlink does the checking). Frames relayed from another component
-(the plant) are re-signed with this link's key, since the GCS checks them too.
+Signing (MAVLink 2, mavlink.io "Message Signing"): with a key, outgoing frames are
+signed and incoming frames must pass `check_signed_frame`: the signature first, then
+the stream's timestamp, and only a frame that passed both advances the stream's and
+the link's timestamps (pymavlink's own check records the timestamp before it compares
+the signature, so a frame forged with a future timestamp would lock the genuine
+sender out). Unsigned frames are refused except RADIO_STATUS (the spec's exception for
+telemetry radios); every refusal is counted by reason. Frames relayed from another
+component (the plant) are re-signed with this link's key, since the GCS checks them too.
 """
 from __future__ import annotations
 
 import hashlib
+import hmac
 import struct
+import types
 from dataclasses import dataclass, field
 
 from pymavlink.generator.mavcrc import x25crc
@@ -25,6 +31,9 @@ PEER_TTL_S = 30.0
 MAX_PEERS = 8
 SIGNING_EPOCH = 1420070400          # 2015-01-01 UTC, MAVLink signing's time origin
 IFLAG_SIGNED = aftc.MAVLINK_IFLAG_SIGNED
+NEW_STREAM_BEHIND_MAX = 6_000_000   # 10 us units: a new stream may start up to 1 min behind us
+MAX_STREAMS = 64                    # remembered (link id, sysid, compid) streams per link
+ACCEPTED_UNSIGNED = frozenset({aftc.MAVLINK_MSG_ID_RADIO_STATUS})
 
 
 def signing_key(text: str) -> bytes:
@@ -46,12 +55,54 @@ def signing_timestamp(unix_s: float) -> int:
     return max(0, int((unix_s - SIGNING_EPOCH) * 100_000))
 
 
+def check_signed_frame(signing, msgbuf: bytes, src_system: int, src_component: int) -> str | None:
+    """Why the signed MAVLink 2 frame `msgbuf` is refused, or None if it is accepted.
+
+    The order is the spec's and the C library's: the 48-bit signature over the whole
+    frame (header to timestamp) first, then the timestamp against the stream's last one
+    (a stream is (link id, sysid, compid)); a new stream may start at most one minute
+    behind our timestamp. Only an accepted frame updates the stream's timestamp and
+    raises ours to it (`signing` is a pymavlink MAVLinkSigning)."""
+    frame = bytes(msgbuf)
+    expected = hashlib.sha256(signing.secret_key + frame[:-6]).digest()[:6]
+    if not hmac.compare_digest(expected, frame[-6:]):
+        return "bad signature"
+    link_id = frame[-13]
+    timestamp = int.from_bytes(frame[-12:-6], "little")
+    streams = signing.stream_timestamps
+    key = (link_id, src_system, src_component)
+    last = streams.get(key)
+    if last is not None and timestamp <= last:
+        return "old timestamp"
+    if last is None and timestamp + NEW_STREAM_BEHIND_MAX < signing.timestamp:
+        return "new stream over 1 min behind"
+    if last is None and len(streams) >= MAX_STREAMS:       # forget the stalest stream
+        del streams[min(streams, key=streams.get)]
+    streams[key] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return None
+
+
+def enforce_signing_rules(mav) -> None:
+    """Have the pymavlink codec `mav` check signed frames with `check_signed_frame`.
+
+    The reason of the last refusal is left in `mav.signature_refusal` for the
+    codec's allow_unsigned_callback, which pymavlink calls for each refused frame."""
+    def check_signature(self, msgbuf, src_system, src_component) -> bool:
+        self.signature_refusal = check_signed_frame(self.signing, msgbuf, src_system, src_component)
+        return self.signature_refusal is None
+    mav.signature_refusal = None
+    mav.check_signature = types.MethodType(check_signature, mav)
+
+
 @dataclass
 class LinkStats:
     received: int = 0
     sent: int = 0
     bad_frames: int = 0           # CRC, truncation, garbage
-    bad_signature: int = 0        # unsigned or wrongly signed while signing is on
+    bad_signature: int = 0        # refused by the signing rules (reasons in `refused`)
+    accepted_unsigned: int = 0    # unsigned frames let through while signing (RADIO_STATUS)
+    refused: dict = field(default_factory=dict)
     unknown_ids: int = 0
     not_for_us: int = 0
     send_errors: int = 0
@@ -65,6 +116,7 @@ class Link:
         self.default_peer = default_peer
         self.mav = aftc.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
+        enforce_signing_rules(self.mav)
         self.peers: dict[Addr, float] = {}
         self.stats = LinkStats()
 
@@ -80,7 +132,21 @@ class Link:
             return
         s.secret_key, s.sign_outgoing, s.link_id = bytes(key), True, self.link_id
         s.timestamp = max(s.timestamp, timestamp)
-        s.allow_unsigned_callback = None
+        s.allow_unsigned_callback = self._unverified
+
+    @property
+    def signing_timestamp(self) -> int:
+        """The timestamp the next signed frame gets (0 when not signing): the shell stores it."""
+        return self.mav.signing.timestamp if self.signing else 0
+
+    def _unverified(self, mav, msg_id: int) -> bool:
+        """pymavlink's hook for a frame that is unsigned or failed check_signed_frame."""
+        reason, mav.signature_refusal = mav.signature_refusal or "unsigned", None
+        if reason == "unsigned" and msg_id in ACCEPTED_UNSIGNED:
+            self.stats.accepted_unsigned += 1
+            return True
+        self.stats.refused[reason] = self.stats.refused.get(reason, 0) + 1
+        return False
 
     # ---- in ------------------------------------------------------------------
     def receive(self, data: bytes, addr: Addr, now: float) -> list:
@@ -112,7 +178,8 @@ class Link:
                 good.append(m)
         if good:
             self.stats.received += len(good)
-            self._learn(addr, now)
+            if not self.signing or any(m.get_signed() for m in good):
+                self._learn(addr, now)        # never answer whoever sent only unsigned frames
         return good
 
     def _reset_parser(self) -> None:
