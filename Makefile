@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
 
-.PHONY: setup demo test bench reproduce clean clean-cache
+.PHONY: setup demo test test-fast bench reproduce clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -22,8 +22,11 @@ demo: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/aftc reproduce --out docs --sweep
 
-test: $(STAMP)
+test: $(STAMP)  ## everything: tests/unit and tests/integration
 	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+test-fast: $(STAMP)  ## tests/unit only: no process, no socket (under a minute)
+	$(BIN)/python -m pytest -q tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a quiet machine)
 	$(BIN)/python benchmarks/bench_offline.py

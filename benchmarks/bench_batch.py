@@ -25,8 +25,8 @@ LOG_HZ = (50.0, 250.0)       # a campaign's log rate and the offline runner's de
 
 
 def _configs(n: int, duration: float, log_hz: float):
-    from sim_bridge.faults import MotorFault
-    from sim_bridge.offline import SimConfig
+    from sim_bridge.plant.faults import MotorFault
+    from sim_bridge.runners.offline import SimConfig
     return [SimConfig(trajectory="helix", duration_s=duration, log_hz=log_hz,
                       faults=(MotorFault(1 + i % 4, 0.1 + 0.5 * (i % 6) / 5, 1.0),)) for i in range(n)]
 
@@ -34,7 +34,7 @@ def _configs(n: int, duration: float, log_hz: float):
 def one(n: int, log_hz: float, threads: int | None) -> dict:
     """Measure size n in this process (the child's side)."""
     import numba
-    from sim_bridge.batch import simulate_batch
+    from sim_bridge.runners.batch import simulate_batch
     if threads:
         numba.set_num_threads(threads)
     simulate_batch(_configs(2, 0.1, log_hz))                     # load the compiled kernels
@@ -71,7 +71,7 @@ def measure(n: int, log_hz: float, threads: int | None = None) -> dict:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    from gcs_scripts import figures
+    from gcs_scripts.logs import figures
     fig, axes = figures.new_figure()
     ax = axes[0, 0]
     for key in sorted({(r["log_hz"], r["threads"]) for r in rows}):

@@ -19,9 +19,9 @@ from firmware_py.core.fdi import fdi_update, loss_by_inversion
 from firmware_py.core.observer import injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
 from firmware_py.core.smc import smc_controls
-from sim_bridge import dynamics
-from sim_bridge.faults import MotorFault
-from sim_bridge.offline import SimConfig, simulate
+from sim_bridge.plant import dynamics
+from sim_bridge.plant.faults import MotorFault
+from sim_bridge.runners.offline import SimConfig, simulate
 
 REPEAT = 5
 

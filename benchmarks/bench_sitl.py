@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from firmware_py.airframe import load_airframe  # noqa: E402
-from firmware_py.autopilot_node import AutopilotNode, NodeConfig  # noqa: E402
+from firmware_py.node import AutopilotNode, NodeConfig  # noqa: E402
 from firmware_py.frames import Home  # noqa: E402
 from firmware_py.mavlink import hil  # noqa: E402
 from firmware_py.mavlink.dialect import aftc  # noqa: E402
@@ -45,8 +45,8 @@ from firmware_py.mavlink.link import Link  # noqa: E402
 from firmware_py.mavlink.params import ParamTable  # noqa: E402
 from firmware_py.parameters import PARAMS  # noqa: E402
 from firmware_py.realtime import usable_cpus  # noqa: E402
-from gcs_scripts.missions import helix_mission  # noqa: E402
-from sim_bridge.plant import Plant, initial_state  # noqa: E402
+from gcs_scripts.link.missions import helix_mission  # noqa: E402
+from sim_bridge.plant.plant import Plant, initial_state  # noqa: E402
 from sitl import sitl  # noqa: E402
 
 

@@ -38,7 +38,7 @@ def run(n: int, out: Path) -> dict:
 
 
 def plot(results: list[dict], path: Path) -> None:
-    from gcs_scripts import figures
+    from gcs_scripts.logs import figures
     fig, axes = figures.new_figure()
     ax = axes[0, 0]
     ns = [r["n"] for r in results]

@@ -22,10 +22,10 @@ def main(extra: list[str]) -> None:
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "tuned.json"
         # Warm-up: numba loads (or, on a fresh clone, compiles) the step-response kernel.
-        subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "tune", "--out", str(Path(d) / "w.json"),
+        subprocess.run([sys.executable, "-m", "gcs_scripts.cli.main", "tune", "--out", str(Path(d) / "w.json"),
                         "--herbivores", "4", "--max-iter", "1", "--duration", "0.1"],
                        cwd=ROOT, check=True, capture_output=True)
-        cmd = [sys.executable, "-m", "gcs_scripts.cli", "tune", "--out", str(out), *extra]
+        cmd = [sys.executable, "-m", "gcs_scripts.cli.main", "tune", "--out", str(out), *extra]
         load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)

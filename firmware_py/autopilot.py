@@ -32,7 +32,7 @@ from firmware_py.mavlink.link import Link, signing_key, signing_timestamp
 from firmware_py.mavlink.params import ParamTable
 from firmware_py.realtime import Ticker, add_realtime_options, apply_realtime_options
 from firmware_py.mavlink.udp import add_hil_options, bound_socket, spin_receive
-from firmware_py.autopilot_node import COMPID, AutopilotNode, NodeConfig
+from firmware_py.node import COMPID, AutopilotNode, NodeConfig
 from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
 
 log = logging.getLogger("aftc.autopilot")

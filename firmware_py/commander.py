@@ -28,7 +28,7 @@ from firmware_py.mavlink.command import Command, CommandDenied
 from firmware_py.mavlink.dialect import aftc
 
 if TYPE_CHECKING:
-    from firmware_py.autopilot_node import AutopilotNode
+    from firmware_py.node import AutopilotNode
 
 FORCE = 21196
 ACCEPTED = aftc.MAV_RESULT_ACCEPTED

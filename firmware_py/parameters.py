@@ -390,7 +390,7 @@ _INTRO = """\
 
 Generated from `firmware_py/parameters.py` by
 `python -m firmware_py.parameters --markdown docs/parameters.md`; do not edit by hand
-(`tests/test_parameters.py` fails when this file is stale).
+(`tests/unit/firmware_py/params/test_parameters.py` fails when this file is stale).
 
 Set them on the command line with `--param NAME=VALUE` (repeatable; an enumeration also by
 name, `--param RECONF_MODE=scaling`) and `--params-file PATH` (the JSON the autopilot saves),

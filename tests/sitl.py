@@ -15,9 +15,9 @@ from pathlib import Path
 
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID
-from gcs_scripts.connection import connect
-from gcs_scripts import processes
-from gcs_scripts.processes import start_vehicle, stop_process as stop  # noqa: F401 (re-exported)
+from gcs_scripts.link.connection import connect
+from gcs_scripts.sitl import processes
+from gcs_scripts.sitl.processes import start_vehicle, stop_process as stop  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """The paper's fault-magnitude map (§III-B): loss = p_i(v_eq), one polynomial per motor.
 
-The fit is made on the ground side by `aftc calibrate` (gcs_scripts.calibrate),
+The fit is made on the ground side by `aftc calibrate` (gcs_scripts.research.calibrate),
 from flights with known injected faults; the autopilot only loads the result.
 """
 from __future__ import annotations

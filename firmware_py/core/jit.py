@@ -14,30 +14,59 @@ numba's defaults.
 `parallel_loop` spreads a batch's vehicles over the cores (`prange`): its loop body, the
 whole flight of one vehicle inlined, runs 2x faster than the same body in a plain loop (on
 one core too; why was not pinned down) and compiles in ~40 s the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
-start their workers by forkserver (gcs_scripts/campaign.py).
+start their workers by forkserver (gcs_scripts/research/campaign.py).
 
 Numba's disk cache keys each function on its own file only, so a loop that inlined a kernel
 from another file would run the old kernel after that file changed. The cache therefore lives
-in a directory named by a hash of every file the kernels are made of (below); a change
-anywhere compiles afresh, and the same sources share one cache. NUMBA_CACHE_DIR, if set, wins.
+in a directory named by a hash of every file the kernels are made of (`kernel_sources`): this
+file, every module that uses its decorators, and every project module those take an
+UPPER_CASE name from (numba freezes global constants into the compiled code). A change
+anywhere there compiles afresh, and the same sources share one cache. NUMBA_CACHE_DIR, if set,
+wins.
 """
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import numba
 from numba import njit
 
 _ROOT = Path(__file__).resolve().parents[2]
-KERNEL_SOURCES = (*sorted((_ROOT / "firmware_py" / "core").glob("*.py")), _ROOT / "firmware_py" / "airframe.py",
-                  *(_ROOT / "sim_bridge" / f"{m}.py" for m in ("batch", "dynamics", "faults", "offline",
-                                                               "step_response")))
+_PACKAGES = ("firmware_py", "sim_bridge", "gcs_scripts")
+_USES_JIT = "from firmware_py.core.jit import"
+_FROM_IMPORT = re.compile(r"^[ \t]*from ((?:firmware_py|sim_bridge|gcs_scripts)[\w.]*) import (\([^)]*\)|[^\n]*)",
+                          re.MULTILINE)
+
+
+def _module_file(module: str) -> Path | None:
+    base = _ROOT.joinpath(*module.split("."))
+    for f in (base.with_suffix(".py"), base / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def kernel_sources() -> tuple[Path, ...]:
+    """The files the compiled kernels are made of, found by reading the packages' sources."""
+    texts = {f: f.read_text(encoding="utf-8") for pkg in _PACKAGES for f in (_ROOT / pkg).rglob("*.py")}
+    users = [f for f, text in texts.items() if _USES_JIT in text]
+    out = {Path(__file__).resolve(), *users}
+    for f in users:
+        for module, names in _FROM_IMPORT.findall(texts[f]):
+            if any(n.split(" as ")[0].strip().isupper() for n in names.strip("()").split(",")):
+                if (source := _module_file(module)) is not None:
+                    out.add(source)
+    return tuple(sorted(out))
+
+
+KERNEL_SOURCES = kernel_sources()
 
 
 def _cache_dir() -> str:
     h = hashlib.sha256()
     for f in KERNEL_SOURCES:
-        h.update(f.name.encode())
+        h.update(f.relative_to(_ROOT).as_posix().encode())
         h.update(f.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "aftc-sitl" / "numba"
     return str(base / h.hexdigest()[:16])

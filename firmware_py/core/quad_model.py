@@ -1,7 +1,7 @@
 """The paper's quadrotor model, eqs (1)-(11), as one compiled kernel.
 
 It is the model the controller and the observer are designed from, and the plant
-(sim_bridge.dynamics) integrates the same equations as physical truth, adding
+(sim_bridge.plant.dynamics) integrates the same equations as physical truth, adding
 what only the physical vehicle has: motor lag, faults, ground contact.
 
 Corrections to the printed equations (docs/paper_readings.md): l is counted once

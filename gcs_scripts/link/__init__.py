@@ -1,0 +1,1 @@
+"""Ground-station MAVLink clients: connections, commands, missions and mission files."""

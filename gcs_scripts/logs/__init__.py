@@ -1,0 +1,1 @@
+"""Flight logs and their analysis: tlogs, time series, figures, CSV and metrics."""

@@ -1,0 +1,1 @@
+"""Research tools: the ESA tuner, fault campaigns, the paper's reproduction, calibration."""

@@ -1,0 +1,1 @@
+"""Launching SITL: the autopilot and plant processes and a scripted run over MAVLink."""

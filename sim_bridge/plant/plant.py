@@ -1,0 +1,210 @@
+"""One vehicle's plant as an object: physics state, the plant's clock, run-time faults.
+
+Pure (no I/O, no clock). `step(w_cmd)` advances one period exactly as
+`offline.simulate` does (the faults due at t are in force, then `dynamics.step`
+over dt with `substeps` RK4 steps, rotor commands held), so a flight over the HIL
+link matches the offline runner up to the float32 the wire carries.
+
+Choices:
+- The clock is an integer count of microseconds (`time_usec`): exact over any
+  flight where a float sum of 0.002 drifts, and it is what ODOMETRY carries.
+- A fault is due at the first period whose start time is >= its onset, the rule of
+  FaultSchedule.apply (onsets are rounded up to the next whole µs, with FaultSchedule's
+  1 ns tolerance). Due faults are activated as soon as the clock reaches them (after
+  a step, at injection, at construction), so `truth()` at t already shows what the
+  step from t uses: the same flight as applying them just before stepping.
+- On one motor the latest onset wins; with equal onsets the later injection wins.
+  An onset in the past means now.
+- `clear` removes a motor's active fault and its pending ones: the motor is healthy
+  until something new is injected.
+- Sensor noise (optional, seeded) is added to the measured state only and drawn once
+  per period, so a resent state carries the same measurement.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from firmware_py.airframe import Airframe, load_airframe
+from sim_bridge.plant import dynamics
+from sim_bridge.plant.faults import FAULT_KINDS, MotorFault
+
+# Paper-state indices of each noise group: X = [x x' y y' z z' phi phi' theta theta' psi psi'].
+NOISE_GROUPS = {"pos": (0, 2, 4), "vel": (1, 3, 5), "att": (6, 8, 10), "rate": (7, 9, 11)}
+
+
+def initial_state(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float = 0.0) -> np.ndarray:
+    """At rest at (x, y, z) with yaw psi, paper frame (z up; z = 0 is on the ground)."""
+    if not all(math.isfinite(v) for v in (x, y, z, psi)):
+        raise ValueError("start position and yaw must be finite")
+    if z < 0:
+        raise ValueError(f"start altitude must be >= 0 (z up), got {z:g}")
+    s = np.zeros(12)
+    s[0], s[2], s[4], s[10] = x, y, z, psi
+    return s
+
+
+def noise_std(pos: float = 0.0, vel: float = 0.0, att: float = 0.0, rate: float = 0.0) -> np.ndarray:
+    """Per-component std (12) of the measurement noise from per-group values (SI units)."""
+    std = np.zeros(12)
+    for name, value in (("pos", pos), ("vel", vel), ("att", att), ("rate", rate)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"noise std {name} must be a finite number >= 0, got {value!r}")
+        std[list(NOISE_GROUPS[name])] = value
+    return std
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """A fault that took effect (or a clear), for the plant's STATUSTEXT."""
+    time_usec: int
+    motor: int                 # 1-4; 0 = all motors (clear only)
+    kind: str                  # loe / off / stuck / clear
+    loss: float = 0.0
+    rotor_speed: float = 0.0   # a stuck rotor's speed (rad/s)
+
+    def text(self) -> str:
+        who = "all motors" if self.motor == 0 else f"motor {self.motor}"
+        at = f"at {self.time_usec / 1e6:.3f} s"
+        if self.kind == "clear":
+            return f"Plant: {who} healthy {at}"
+        if self.kind == "stuck":
+            return f"Plant: {who} stuck at {self.rotor_speed:.0f} rad/s {at}"
+        return f"Plant: {who} loss {self.loss * 100:.0f}% ({self.kind}) {at}"
+
+
+class Truth(NamedTuple):
+    """What AFTC_PLANT_TRUTH reports."""
+    time_usec: int
+    effectiveness: np.ndarray   # (4)
+    rotor_speed: np.ndarray     # (4) rad/s
+    fault_type: tuple[int, int, int, int]   # AFTC_FAULT_TYPE (index in FAULT_KINDS)
+    stuck_mask: int
+    status: int                 # dynamics.AIRBORNE / LANDED / CRASHED
+
+
+class Plant:
+    """One vehicle: X (1, 12), rotor speeds W (1, 4), status, faults, clock (µs)."""
+
+    def __init__(self, airframe: Airframe | None = None, *, x0=None, period_usec: int = 2000,
+                 substeps: int = 2, faults: Iterable[MotorFault] = (), noise=None,
+                 noise_seed: int = 0, crash_speed_mps: float = 3.0, crash_angle_rad: float = 0.8):
+        if int(period_usec) != period_usec or period_usec < 1:
+            raise ValueError("period must be a whole number of microseconds >= 1")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError("substeps must be an integer >= 1")
+        self.airframe = airframe or load_airframe("pelican")
+        self._af = self.airframe.vector()
+        self.period_usec = int(period_usec)
+        self.dt = self.period_usec / 1_000_000       # == 1 / rate, as offline's dt
+        self.substeps = int(substeps)
+        self.crash_speed, self.crash_angle = crash_speed_mps, crash_angle_rad
+        self.X = np.array([initial_state() if x0 is None else np.asarray(x0, float)])
+        if self.X.shape != (1, 12) or not np.all(np.isfinite(self.X)):
+            raise ValueError("initial state must be 12 finite numbers")
+        self.W = np.zeros((1, 4))
+        self._w_cmd = np.zeros((1, 4))
+        self.eff = np.ones((1, 4))
+        self.stuck = np.zeros((1, 4), dtype=np.bool_)
+        self.stuck_w = np.zeros((1, 4))
+        self._kind = ["loe"] * 4                       # active fault kind per motor
+        on_ground = self.X[0, 4] <= 0.0
+        self.status = np.array([dynamics.LANDED if on_ground else dynamics.AIRBORNE], dtype=np.int64)
+        self.time_usec = 0
+        self._pending: list[tuple[int, int, MotorFault]] = []   # (onset µs, order, fault), sorted
+        self._order = 0
+        self._events: list[FaultEvent] = []
+        if noise is not None:
+            noise = np.broadcast_to(np.asarray(noise, float), (12,)).copy()
+            if not (np.all(np.isfinite(noise)) and np.all(noise >= 0)):
+                raise ValueError("noise std must be finite and >= 0")
+        self._noise = noise if noise is not None and np.any(noise > 0) else None
+        self._rng = np.random.default_rng(noise_seed)
+        for fault in faults:
+            self._schedule(fault)
+        self._activate_due()
+        self._measure()
+
+    @property
+    def time_s(self) -> float:
+        return self.time_usec / 1_000_000
+
+    def step(self, w_cmd) -> None:
+        """Advance one period with rotor commands w_cmd (4, rad/s, held over the period)."""
+        self._w_cmd[0] = w_cmd
+        dynamics.step(self.X, self.W, self._w_cmd, self.eff, self.stuck, self.stuck_w, self.status,
+                      self._af, self.dt, self.substeps, self.crash_speed, self.crash_angle)
+        self.time_usec += self.period_usec
+        self._activate_due()
+        self._measure()
+
+    def inject(self, motor: int, loss: float, kind: str = "loe", onset_s: float | None = None) -> MotorFault:
+        """Schedule a fault (onset None or past: now). ValueError if a value is invalid."""
+        onset = self.time_s if onset_s is None else max(float(onset_s), self.time_s)
+        if kind == "off":
+            loss = 1.0
+        fault = MotorFault(motor, float(loss), onset, kind)
+        self._schedule(fault)
+        self._activate_due()
+        return fault
+
+    def clear(self, motor: int = 0) -> None:
+        """Make a motor (1-4) or all (0) healthy now, dropping its pending faults too."""
+        if motor not in range(5):
+            raise ValueError(f"motor must be 0 (all) or 1-4, got {motor!r}")
+        motors = range(1, 5) if motor == 0 else (motor,)
+        for m in motors:
+            self.eff[0, m - 1] = 1.0
+            self.stuck[0, m - 1] = False
+            self._kind[m - 1] = "loe"
+        self._pending = [p for p in self._pending if p[2].motor not in motors]
+        self._events.append(FaultEvent(self.time_usec, motor, "clear"))
+
+    def drain_events(self) -> list[FaultEvent]:
+        events, self._events = self._events, []
+        return events
+
+    def measured(self) -> np.ndarray:
+        """The state the sensors report (12): truth plus noise if any."""
+        return self._meas.copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state (12)."""
+        return self.X[0].copy()
+
+    def truth(self) -> Truth:
+        eff = self.eff[0].copy()
+        kinds = tuple(FAULT_KINDS.index(k) for k in self._kind)
+        mask = sum(1 << j for j in range(4) if self.stuck[0, j])
+        return Truth(self.time_usec, eff, self.W[0].copy(), kinds, mask, int(self.status[0]))
+
+    def _schedule(self, fault: MotorFault) -> None:
+        # ceil with FaultSchedule's 1 ns tolerance: 0.005 s -> 5000 µs despite float rounding.
+        onset_usec = math.ceil(fault.onset_s * 1e6 - 1e-3)
+        bisect.insort(self._pending, (onset_usec, self._order, fault), key=lambda p: p[:2])
+        self._order += 1
+
+    def _activate_due(self) -> None:
+        while self._pending and self._pending[0][0] <= self.time_usec:
+            fault = self._pending.pop(0)[2]
+            j = fault.motor - 1
+            if fault.kind == "stuck":
+                self.stuck[0, j] = True
+                self.stuck_w[0, j] = self.W[0, j]
+                self.eff[0, j] = 1.0
+            else:
+                self.stuck[0, j] = False
+                self.eff[0, j] = fault.effectiveness
+            self._kind[j] = fault.kind
+            self._events.append(FaultEvent(self.time_usec, fault.motor, fault.kind, fault.loss,
+                                           float(self.W[0, j])))
+
+    def _measure(self) -> None:
+        x = self.X[0]
+        self._meas = x.copy() if self._noise is None else x + self._noise * self._rng.standard_normal(12)

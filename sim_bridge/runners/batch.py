@@ -1,0 +1,157 @@
+"""Many offline flights stepped together: plant, controller, observer and reconfiguration
+for N vehicles as arrays (N, ...), each vehicle with its own gains, faults, noise and reference.
+
+One compiled loop flies every vehicle through a stretch of time (`_fly`, parallel over the
+vehicles on all cores), calling the single flight's kernels: the firmware core's
+`core_vehicle`, the plant's `step_vehicle`, the fault schedule's `apply_due` and the
+divergence rule `failure_code`. So each member's record equals `offline.simulate` of its
+config flown alone (without the fault-free twin). The configurations must share what the
+loop shares: airframe, duration, control and log rates, physics substeps and the
+divergence limits.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+import numpy as np
+from numba import prange
+
+from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
+from firmware_py.core.jit import parallel_loop
+from firmware_py.core.trajectories import make_trajectory
+from sim_bridge.plant import dynamics
+from sim_bridge.plant.faults import FaultSchedule, apply_due
+from sim_bridge.runners.offline import CHECK_EVERY, FlightRecord, SimConfig, failure_code, failure_text, initial_state
+
+SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", "crash_speed_mps",
+          "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad")
+CHUNK_S = 2.0              # simulated time per call of the compiled loop (progress, noise draws)
+
+
+@parallel_loop
+def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, integ, v_est,
+         e, x_prev, w_prev, started, f_filt, timers, isolated, fdi, diag, f_onset, f_motor,
+         f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W, noise, std, substeps, crash_speed,
+         crash_angle, diverge_angle, diverge_pos, alive, k_end, why,
+         log_x, log_ref, log_wc, log_w, log_d, log_eff):
+    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure."""
+    n = X.shape[0]
+    noisy = noise.shape[0] > 0
+    for i in prange(n):
+        cscr = scratch()
+        pscr = dynamics.scratch()
+        xm = np.empty(12)
+        for k in range(k0, k1):
+            if not alive[i]:
+                break
+            t = k * dt
+            apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
+            ref = refs[k, which[i]]
+            if noisy:
+                for j in range(12):
+                    xm[j] = X[i, j] + std[i, j] * noise[i, k - k0, j]
+            else:
+                for j in range(12):
+                    xm[j] = X[i, j]
+            core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
+                         started, f_filt, timers, isolated, fdi, W_cmd, diag, cscr)
+            if k % every == 0:
+                li = k // every
+                log_x[i, li] = X[i]
+                log_ref[i, li] = ref
+                log_wc[i, li] = W_cmd[i]
+                log_w[i, li] = W[i]
+                log_d[i, li] = diag[i]
+                log_eff[i, li] = EFF[i]
+            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps,
+                                  crash_speed, crash_angle, pscr)
+            if k % CHECK_EVERY == 0 or k == steps - 1:
+                code = failure_code(X[i], ref, status[i], diverge_angle, diverge_pos)
+                if code:
+                    alive[i] = False
+                    k_end[i] = k + 1
+                    why[i] = code
+
+
+def simulate_batch(cfgs: Sequence[SimConfig],
+                   progress: Callable[[float, int], None] | None = None) -> list[FlightRecord]:
+    """One FlightRecord per config, as if each had been flown alone. progress(t, flying) is
+    called after each stretch of CHUNK_S simulated seconds."""
+    cfgs = [replace(c, fault_free_companion=False) for c in cfgs]
+    if not cfgs:
+        raise ValueError("an empty batch")
+    base = cfgs[0]
+    for c in cfgs:
+        if c.mission:
+            raise ValueError("missions fly one by one (offline.simulate): the batch flies trajectories")
+        for name in SHARED:
+            if getattr(c, name) != getattr(base, name):
+                raise ValueError(f"a batch shares {name}: {getattr(c, name)!r} != {getattr(base, name)!r}")
+    wall0 = time.perf_counter()
+    n = len(cfgs)
+    dt = 1.0 / base.control_hz
+    steps = int(round(base.duration_s * base.control_hz))
+    every = int(round(base.control_hz / base.log_hz))
+    t_all = np.arange(steps) * dt
+    # one reference table per distinct trajectory, not per vehicle (a herd shares one)
+    keys = [(c.trajectory, tuple(c.trajectory_params)) for c in cfgs]
+    tables: dict = {}
+    for k in keys:
+        if k not in tables:
+            tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
+    uniq = list(tables)
+    which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
+    refs = np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1))   # (steps, distinct, 11)
+
+    core = FlightCore.batch([c.core for c in cfgs], base.airframe, dt)
+    cs = CoreState.new(n)
+    X = np.array([initial_state(refs[0, which[i]]) for i in range(n)])
+    W = np.zeros((n, 4))
+    W_cmd = np.zeros((n, 4))
+    status = np.full(n, dynamics.LANDED, dtype=np.int64)
+    diag = np.zeros((n, ND))
+    faults = FaultSchedule([list(c.faults) for c in cfgs])
+    stds = [c.noise_vector for c in cfgs]
+    noisy = [i for i, s in enumerate(stds) if s is not None]
+    std = np.array([np.zeros(12) if s is None else s for s in stds])
+    rngs = {i: np.random.default_rng(cfgs[i].noise_seed) for i in noisy}
+    chunk = max(1, int(round(CHUNK_S * base.control_hz)))
+
+    nlog = (steps + every - 1) // every
+    # vehicle-major, so that each vehicle's samples are contiguous and its record is a view
+    log = [np.empty((n, nlog, width)) for width in (12, refs.shape[2], 4, 4, ND, 4)]
+    alive = np.ones(n, dtype=np.bool_)
+    k_end = np.full(n, steps, dtype=np.int64)
+    why = np.zeros(n, dtype=np.int64)
+    for k0 in range(0, steps, chunk):
+        k1 = min(steps, k0 + chunk)
+        noise = np.zeros((0, 0, 12))
+        if noisy:
+            # the Plant's draws: one standard_normal(12) per period, in order
+            noise = np.zeros((n, k1 - k0, 12))
+            for i in noisy:
+                noise[i] = rngs[i].standard_normal((k1 - k0, 12))
+        _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
+             core.poly, cs.integ, cs.v_est, cs.e, cs.x_prev, cs.w_prev, cs.started, cs.f_filt,
+             cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
+             base.crash_angle_rad, base.diverge_angle_rad, base.diverge_pos_m, alive, k_end, why, *log)
+        if progress:
+            progress(k1 * dt, int(alive.sum()))
+        if not alive.any():
+            break
+    wall = time.perf_counter() - wall0
+    log_t = (np.arange(nlog) * every) * dt
+    records = []
+    for i, c in enumerate(cfgs):
+        n_i = (k_end[i] + every - 1) // every            # the samples it flew
+        x, ref, wc, w, d, eff = (a[i, :n_i, None] for a in log)        # (T, 1, width) views
+        records.append(FlightRecord(
+            config=c, t=log_t[:n_i], x=x, ref=ref, w_cmd=wc, w=w, diag=d, eff_true=eff,
+            status=status[i:i + 1].copy(), completed=bool(alive[i]),
+            end_reason=failure_text(int(why[i]), c) or "duration reached",
+            sim_time_s=k_end[i] * dt, wall_time_s=wall / n,
+            detected=cs.fdi[i:i + 1, 0] > 0.5, t_detect=cs.fdi[i:i + 1, 1].copy(),
+            isolated=cs.isolated[i:i + 1].copy(), f_est_final=cs.f_filt[i:i + 1].copy()))
+    return records

@@ -1,0 +1,291 @@
+"""Offline closed loop: the plant and the firmware core in one process, no network.
+
+The simulator owns time and faults: it steps the physics, applies the faults to
+the plant's rotors at their onset, and hands the firmware core the measured state
+only. Whenever faults are given, the same flight without them is flown alongside
+(vehicle 0 faulty, vehicle 1 fault-free) so the deviation can be measured.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.core.config import CoreConfig, load_gains
+from firmware_py.core.flight_core import ND, CoreState, FlightCore
+from firmware_py.core.jit import kernel
+from firmware_py.core.trajectories import make_trajectory
+from firmware_py.frames import Home
+from firmware_py.mavlink.params import ParamTable
+from firmware_py.parameters import PARAMS, values_from_core
+from firmware_py.vehicle import Vehicle, vehicle_config
+from sim_bridge.plant import dynamics
+from sim_bridge.plant.dynamics import CRASHED
+from sim_bridge.plant.faults import FaultSchedule, MotorFault
+from sim_bridge.plant.plant import Plant, noise_std
+
+CHECK_EVERY = 25           # periods between divergence checks
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    trajectory: str = "helix"
+    trajectory_params: tuple = ()             # ((name, value), ...)
+    duration_s: float = 100.0
+    faults: tuple[MotorFault, ...] = ()
+    core: CoreConfig = field(default_factory=lambda: CoreConfig(gains=load_gains("default")))
+    airframe: Airframe = field(default_factory=lambda: load_airframe("pelican"))
+    control_hz: float = 500.0
+    physics_substeps: int = 2                 # RK4 steps per control period: 1 kHz
+    log_hz: float = 250.0
+    fault_free_companion: bool = True
+    crash_speed_mps: float = 3.0
+    crash_angle_rad: float = 0.8
+    diverge_pos_m: float = 50.0
+    diverge_angle_rad: float = 1.4
+    # A mission instead of an analytic trajectory: the autopilot's whole logic (Vehicle:
+    # modes, navigator, core) flies it, armed in mission mode at t = 0, exactly as a
+    # lockstep flight over MAVLink does. params: autopilot parameters on top of `core`.
+    mission: tuple = ()
+    params: tuple = ()                        # ((NAME, value), ...)
+    start: tuple | None = None                # (x, y, z, psi) initial pose; None: ref start
+    home: Home = field(default_factory=Home)
+    # Sensor noise (plant.noise_std groups pos, vel, att, rate; SI std), drawn as the Plant
+    # draws it: one standard_normal(12) per period from default_rng(noise_seed). A fault-free
+    # twin gets the same draws, so the two differ by the fault alone.
+    noise: tuple = (0.0, 0.0, 0.0, 0.0)
+    noise_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError("duration must be a finite number of seconds > 0")
+        if not (np.isfinite(self.control_hz) and 10 <= self.control_hz <= 10000):
+            raise ValueError("control rate must be in [10, 10000] Hz")
+        if int(self.physics_substeps) != self.physics_substeps or self.physics_substeps < 1:
+            raise ValueError("physics substeps must be an integer >= 1")
+        ratio = self.control_hz / self.log_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError("log rate must divide the control rate")
+        if len(self.noise) != 4:
+            raise ValueError("noise is four std values: pos, vel, att, rate")
+        noise_std(*self.noise)                         # raises on a bad value
+        if int(self.noise_seed) != self.noise_seed or self.noise_seed < 0:
+            raise ValueError("noise seed must be an integer >= 0")
+
+    @property
+    def noise_vector(self) -> np.ndarray | None:
+        """Per-component std (12), or None without noise."""
+        std = noise_std(*self.noise)
+        return std if np.any(std > 0) else None
+
+    @property
+    def n_vehicles(self) -> int:
+        return 2 if (self.faults and self.fault_free_companion) else 1
+
+
+@dataclass
+class FlightRecord:
+    """What a flight produced, sampled at log_hz. Vehicle 0 is the flight asked for."""
+    config: SimConfig
+    t: np.ndarray            # (T,)
+    x: np.ndarray            # (T, N, 12) true state
+    ref: np.ndarray          # (T, N, 11)
+    w_cmd: np.ndarray        # (T, N, 4) rotor commands from the firmware
+    w: np.ndarray            # (T, N, 4) actual rotor speeds
+    diag: np.ndarray         # (T, N, ND) firmware diagnostics
+    eff_true: np.ndarray     # (T, N, 4) plant truth, for logs and metrics only
+    status: np.ndarray       # (N,) final plant status
+    completed: bool
+    end_reason: str
+    sim_time_s: float
+    wall_time_s: float
+    detected: np.ndarray     # (N,) bool
+    t_detect: np.ndarray     # (N,)
+    isolated: np.ndarray     # (N, 4) bool
+    f_est_final: np.ndarray  # (N, 4)
+
+
+def initial_state(ref0: np.ndarray) -> np.ndarray:
+    """Resting on the ground below the reference's start."""
+    x = np.zeros(12)
+    x[0], x[2] = ref0[0], ref0[1]
+    x[4] = 0.0
+    x[10] = ref0[9]
+    return x
+
+
+def simulate(cfg: SimConfig) -> FlightRecord:
+    if cfg.mission:
+        return _simulate_vehicle(cfg)
+    wall0 = time.perf_counter()
+    n = cfg.n_vehicles
+    dt = 1.0 / cfg.control_hz
+    steps = int(round(cfg.duration_s * cfg.control_hz))
+    every = int(round(cfg.control_hz / cfg.log_hz))
+    traj = make_trajectory(cfg.trajectory, **dict(cfg.trajectory_params))
+    t_all = np.arange(steps) * dt
+    ref_all = traj(t_all)                                   # (steps, 11)
+    core = FlightCore(cfg.core, cfg.airframe, dt)
+    cstate = CoreState.new(n)
+    af = cfg.airframe.vector()
+
+    X = np.tile(initial_state(ref_all[0]), (n, 1))
+    W = np.zeros((n, 4))
+    W_cmd = np.zeros((n, 4))
+    status = np.full(n, dynamics.LANDED, dtype=np.int64)
+    diag = np.zeros((n, ND))
+    faults = FaultSchedule([list(cfg.faults)] + [[] for _ in range(n - 1)])
+    REF = np.empty((n, ref_all.shape[1]))
+
+    nlog = (steps + every - 1) // every
+    log_t = np.empty(nlog)
+    log_x = np.empty((nlog, n, 12))
+    log_ref = np.empty((nlog, n, ref_all.shape[1]))
+    log_wc = np.empty((nlog, n, 4))
+    log_w = np.empty((nlog, n, 4))
+    log_d = np.empty((nlog, n, ND))
+    log_eff = np.empty((nlog, n, 4))
+
+    std = cfg.noise_vector
+    rng = np.random.default_rng(cfg.noise_seed)
+    completed, reason, k_end, li = True, "duration reached", steps, 0
+    for k in range(steps):
+        t = k * dt
+        faults.apply(t, W)
+        REF[:] = ref_all[k]
+        core.step(cstate, X if std is None else X + std * rng.standard_normal(12), REF, t, W_cmd, diag)
+        if k % every == 0:
+            log_t[li] = t
+            log_x[li] = X
+            log_ref[li] = REF
+            log_wc[li] = W_cmd
+            log_w[li] = W
+            log_d[li] = diag
+            log_eff[li] = faults.eff
+            li += 1
+        dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
+                      cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
+        if k % CHECK_EVERY == 0 or k == steps - 1:
+            why = failure(X[0], REF[0], status[0], cfg)
+            if why:
+                completed, reason, k_end = False, why, k + 1
+                break
+    sl = slice(0, li)
+    return FlightRecord(
+        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
+        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
+        end_reason=reason, sim_time_s=k_end * dt, wall_time_s=time.perf_counter() - wall0,
+        detected=cstate.fdi[:, 0] > 0.5, t_detect=cstate.fdi[:, 1].copy(),
+        isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
+
+
+# Why a flight ended early: failure_code's answers, failure's words.
+FAIL_NONE, FAIL_CRASHED, FAIL_NON_FINITE, FAIL_ATTITUDE, FAIL_POSITION = range(5)
+
+
+@kernel
+def failure_code(x, ref, status, diverge_angle, diverge_pos):
+    """The one divergence rule, compiled for the batch simulator's loop: FAIL_* (0: fly on)."""
+    if status == CRASHED:
+        return FAIL_CRASHED
+    for j in range(12):
+        if not math.isfinite(x[j]):
+            return FAIL_NON_FINITE
+    if abs(x[6]) > diverge_angle or abs(x[8]) > diverge_angle:
+        return FAIL_ATTITUDE
+    if math.hypot(math.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2]) > diverge_pos:
+        return FAIL_POSITION
+    return FAIL_NONE
+
+
+def failure_text(code: int, cfg: SimConfig) -> str:
+    return ("", "crashed (hard ground impact)", "diverged (non-finite state)",
+            "diverged (attitude beyond %.2f rad)" % cfg.diverge_angle_rad,
+            "diverged (position error beyond %.0f m)" % cfg.diverge_pos_m)[code]
+
+
+def failure(x, ref, status: int, cfg: SimConfig) -> str:
+    """Why a vehicle (state x, reference ref) cannot go on ('' if it can)."""
+    return failure_text(failure_code(x, ref, int(status), cfg.diverge_angle_rad, cfg.diverge_pos_m), cfg)
+
+
+def autopilot_table(cfg: SimConfig) -> ParamTable:
+    """The autopilot's parameters for cfg: its core settings, then cfg.params."""
+    table = ParamTable(PARAMS)
+    for name, value in list(values_from_core(cfg.core).items()) + list(cfg.params):
+        if (reason := table.set(name, value)) is not None:
+            raise ValueError(f"parameter {name} = {value!r}: {reason}")
+    table.set("LOOP_RATE", int(round(cfg.control_hz)))
+    return table
+
+
+def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
+    """A mission flown by the Vehicle (the autopilot's logic) on the Plant (the simulator's)."""
+    wall0 = time.perf_counter()
+    n = cfg.n_vehicles
+    vcfg = vehicle_config(autopilot_table(cfg), cfg.airframe, cfg.home)
+    period_usec = int(round(1e6 / cfg.control_hz))
+    x0 = initial_state_at(cfg.start)
+    plants = [Plant(cfg.airframe, x0=x0, period_usec=period_usec, substeps=cfg.physics_substeps,
+                    faults=cfg.faults if i == 0 else (), noise=cfg.noise_vector, noise_seed=cfg.noise_seed,
+                    crash_speed_mps=cfg.crash_speed_mps,
+                    crash_angle_rad=cfg.crash_angle_rad) for i in range(n)]
+    vehicles = [Vehicle(vcfg) for _ in range(n)]
+    for v, p in zip(vehicles, plants):
+        v.control(0.0, p.measured())
+        reason = v.set_mission(tuple(cfg.mission)) or v.start_mission(0) or v.arm()
+        if reason:
+            raise ValueError(f"mission cannot be flown: {reason}")
+    steps = int(round(cfg.duration_s * cfg.control_hz))
+    every = int(round(cfg.control_hz / cfg.log_hz))
+    nlog = (steps + every - 1) // every
+    log_t = np.empty(nlog)
+    log_x = np.empty((nlog, n, 12))
+    log_ref = np.empty((nlog, n, 11))
+    log_wc = np.empty((nlog, n, 4))
+    log_w = np.empty((nlog, n, 4))
+    log_d = np.empty((nlog, n, ND))
+    log_eff = np.empty((nlog, n, 4))
+    X = np.empty((n, 12))
+    REF = np.empty((n, 11))
+    status = np.empty(n, dtype=np.int64)
+    completed, reason, k_end, li = True, "duration reached", steps, 0
+    for k in range(steps):
+        for i, (v, p) in enumerate(zip(vehicles, plants)):
+            w = v.control(p.time_s, p.measured())
+            if k % every == 0:
+                log_x[li, i] = p.X[0]
+                log_ref[li, i] = v._ref
+                log_wc[li, i] = w
+                log_w[li, i] = p.W[0]
+                log_d[li, i] = v._diag[0]
+                log_eff[li, i] = p.eff[0]
+            p.step(w)
+            X[i], REF[i], status[i] = p.X[0], v._ref, p.status[0]
+        if k % every == 0:
+            log_t[li] = k / cfg.control_hz
+            li += 1
+        if k % CHECK_EVERY == 0 or k == steps - 1:
+            why = failure(X[0], REF[0], status[0], cfg)
+            if why:
+                completed, reason, k_end = False, why, k + 1
+                break
+    sl = slice(0, li)
+    cs = [v.cstate for v in vehicles]
+    return FlightRecord(
+        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
+        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
+        end_reason=reason, sim_time_s=k_end / cfg.control_hz, wall_time_s=time.perf_counter() - wall0,
+        detected=np.array([c.fdi[0, 0] > 0.5 for c in cs]), t_detect=np.array([c.fdi[0, 1] for c in cs]),
+        isolated=np.array([c.isolated[0] for c in cs]), f_est_final=np.array([c.f_filt[0] for c in cs]))
+
+
+def initial_state_at(start) -> np.ndarray:
+    """Resting pose (x, y, z, psi) as a state; None: the origin."""
+    x = np.zeros(12)
+    if start is not None:
+        x[0], x[2], x[4], x[10] = start
+    return x

@@ -1,0 +1,121 @@
+"""The paper's scenarios flown over MAVLink by the real processes, in lockstep.
+
+The fault (55 % loss of motor 1 at 40 s) is given to the plant only (aftc-sim
+--fault); the autopilot learns of it through its observer, and the test watches
+the estimate converge in its AFTC_FAULT_STATUS. The same mission flown by the
+offline runner (same Vehicle and Plant code, no wire) must give the same
+trajectory to better than 1 cm: the only difference is float32 on the wire.
+"""
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import numpy as np
+
+from firmware_py.core.trajectories import Square
+from firmware_py.mavlink.dialect import aftc
+from gcs_scripts.link.missions import helix_mission, square_mission
+from sim_bridge.plant.faults import MotorFault
+from sim_bridge.runners.offline import SimConfig, simulate
+from sitl import sitl
+
+FAULT = "1:0.55@40"
+POS_HZ = 100
+
+
+def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
+    """Upload, start, arm; record (t, north, east, down) and fault status until duration_s."""
+    s.heartbeat()
+    interval = 1e6 / POS_HZ
+    assert s.command(aftc.MAV_CMD_SET_MESSAGE_INTERVAL, aftc.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                     interval) == aftc.MAV_RESULT_ACCEPTED
+    assert s.command(aftc.MAV_CMD_SET_MESSAGE_INTERVAL, aftc.MAVLINK_MSG_ID_AFTC_FAULT_STATUS,
+                     interval) == aftc.MAV_RESULT_ACCEPTED
+    assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
+    assert s.command(aftc.MAV_CMD_MISSION_START, 0, 0) == aftc.MAV_RESULT_ACCEPTED
+    assert s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) == aftc.MAV_RESULT_ACCEPTED
+    pos, status, texts, reached = [], [], [], []
+    deadline = time.monotonic() + wall_timeout_s
+    t_end = None
+    while time.monotonic() < deadline:
+        m = s.conn.recv_match(type=["LOCAL_POSITION_NED", "AFTC_FAULT_STATUS", "STATUSTEXT",
+                                    "MISSION_ITEM_REACHED"], blocking=True, timeout=1.0)
+        if m is None or m.get_srcSystem() != s.sysid:
+            continue
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            pos.append((m.time_boot_ms * 1e-3, m.x, m.y, m.z))
+            if m.time_boot_ms * 1e-3 >= duration_s:
+                t_end = m.time_boot_ms * 1e-3
+                break
+        elif kind == "AFTC_FAULT_STATUS":
+            status.append(m)
+        elif kind == "MISSION_ITEM_REACHED":
+            reached.append(m.seq)
+        else:
+            texts.append(m.text)
+    assert t_end is not None, f"flight did not reach {duration_s} s of sim time in {wall_timeout_s} s"
+    return np.array(pos), status, texts, reached
+
+
+def compare(pos: np.ndarray, rec, dt: float) -> float:
+    """Largest distance between the MAVLink trajectory and the offline one at the same times."""
+    k = np.round(pos[:, 0] / dt).astype(int)
+    ok = k < len(rec.t)
+    x = rec.x[k[ok], 0]
+    east, north, up = x[:, 0], x[:, 2], x[:, 4]
+    d = np.sqrt((pos[ok, 1] - north) ** 2 + (pos[ok, 2] - east) ** 2 + (pos[ok, 3] + up) ** 2)
+    return float(d.max())
+
+
+def check_fault_status(status, texts, onset=40.0, loss=0.55):
+    detected = [m for m in status if m.detected]
+    assert detected, "fault never detected"
+    t_det = detected[0].detection_time
+    assert onset < t_det < onset + 0.5
+    assert detected[0].isolated_mask == 0b0001
+    after = [m for m in status if m.time_usec * 1e-6 >= onset + 1.0]
+    assert after and abs(after[0].loss_estimate[0] - loss) < 0.05
+    assert max(abs(v) for v in after[0].loss_estimate[1:]) < 0.02
+    before = [m for m in status if m.time_usec * 1e-6 < onset]
+    assert before and max(max(abs(v) for v in m.loss_estimate) for m in before) < 0.01
+    said = [t for t in texts if re.match(r"Motor 1 loss \d+% detected, reconfigured: addition", t)]
+    assert said, texts
+    assert abs(int(said[0].split()[3][:-1]) - 100 * loss) <= 10
+    return t_det
+
+
+def test_helix_mission_lockstep_matches_offline(tmp_path):
+    items = helix_mission()
+    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", FAULT)) as s:
+        pos, status, texts, reached = fly(s, items, 100.0)
+    t_det = check_fault_status(status, texts)
+    assert reached == sorted(reached) and len(reached) >= len(items) - 3   # nearly all by 100 s
+    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), faults=(MotorFault.parse(FAULT),),
+                             duration_s=100.0, log_hz=500.0))
+    assert rec.completed
+    assert math.isclose(t_det, rec.t_detect[0], abs_tol=0.005)
+    worst = compare(pos, rec, 1 / 500)
+    assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"
+    err = np.linalg.norm(rec.x[:, 0, [0, 2, 4]] - rec.ref[:, 0, :3], axis=1)
+    assert np.sqrt(np.mean(err[rec.t >= 40] ** 2)) < 0.2
+
+
+def test_square_mission_in_steps_lockstep_matches_offline(tmp_path):
+    items = square_mission()
+    params = (("MIS_STEPS", 1),)
+    with sitl(tmp_path, sim_args=("--fault", FAULT), ap_args=("--param", "MIS_STEPS=1")) as s:
+        pos, status, texts, reached = fly(s, items, 100.0)
+    check_fault_status(status, texts)
+    assert reached[:4] == [0, 1, 2, 3]
+    rec = simulate(SimConfig(mission=items, params=params, faults=(MotorFault.parse(FAULT),),
+                             duration_s=100.0, log_hz=500.0))
+    assert rec.completed
+    worst = compare(pos, rec, 1 / 500)
+    assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"
+    # the corners were flown: the vehicle visited each within 0.3 m
+    for cx, cy in Square().corners()[1:4]:
+        d = np.hypot(rec.x[:, 0, 0] - cx, rec.x[:, 0, 2] - cy)
+        assert d.min() < 0.3
