@@ -21,7 +21,16 @@ What MAVSDK does with our MAV_AUTOPILOT_GENERIC vehicle (v4.1.0, as recorded by 
 - action.get_return_to_launch_altitude() is UNSUPPORTED for a generic autopilot (MAVSDK's
   side: it only knows PX4's and ArduPilot's parameter), so it is not used here;
 - it sends PING (target 0/0) every 5 s, which we do not answer; PING is superseded by
-  TIMESYNC in common.xml and MAVSDK only uses the answer for a latency figure.
+  TIMESYNC in common.xml and MAVSDK only uses the answer for a latency figure;
+- upload_mission() straight after another upload_mission() can fail BUSY, without a frame
+  sent, although the first was acked and nothing else came from the vehicle: MAVSDK reports
+  an upload's result before its transfer queue drops the finished work item (its own
+  thread does that next), and refuses an upload while the last one's item is still queued.
+  On a loaded 2-core machine its thread can lose that race (8 of 160 uploads straight
+  after an upload, under two busy loops; a retry 0.5 ms later went through). So every
+  upload here is followed by a download (`_upload`): MAVSDK's queue only starts it
+  (MISSION_REQUEST_LIST) once the upload is gone, so the next upload cannot find it,
+  whatever the timing (0 of 160 with the download between), and it checks what was stored.
 
 The flight runs in lockstep: MAVSDK's timeouts are wall time and so are all our protocol
 answers, so a plant slowed down by a loaded machine only makes the flight take longer in
@@ -133,6 +142,13 @@ class Tap:
         return [m for t, w, m in log if w == who and t >= since and m.get_type() == kind
                 and all(getattr(m, k) == v for k, v in fields.items())]
 
+    def kinds(self, who: str, kinds: set[str], since: float = 0.0) -> list[str]:
+        """The types of `who`'s frames among `kinds`, in order, repeats (resends) collapsed."""
+        with self._lock:
+            names = [m.get_type() for t, w, m in self.log
+                     if w == who and t >= since and m.get_type() in kinds]
+        return [n for k, n in enumerate(names) if k == 0 or n != names[k - 1]]
+
     def dump(self, last: int = 40) -> str:
         with self._lock:
             log = self.log[-last:]
@@ -213,6 +229,19 @@ async def _call(coro, timeout: float = 10.0):
         return await coro
 
 
+async def _upload(mis: MissionAsync, items: list[MissionItem]) -> list[MissionItem]:
+    """Upload items, then download them: what the vehicle stored, in MAVSDK's terms.
+
+    The download is also what makes a following upload safe: MAVSDK (4.1.0) answers BUSY
+    while its previous upload's work item is still in its transfer queue, and it removes
+    that item on its own thread only after telling us the result. Its queue starts the
+    download (MISSION_REQUEST_LIST) only once the upload's item is gone, so when the
+    download is done the next upload_mission() cannot be refused BUSY (see the docstring).
+    """
+    await _call(mis.upload_mission(MissionPlan(items)), 20.0)
+    return (await _call(mis.download_mission(), 20.0)).mission_items
+
+
 def _mission() -> list[MissionItem]:
     items = []
     for east, north in CORNERS:
@@ -271,14 +300,13 @@ async def _fly(s, tap: Tap, drone, tel, act, mis, watch: Watch, report: dict) ->
     # ---- mission upload and download --------------------------------------------------
     items = _mission()
     t = time.monotonic()
-    await _call(mis.upload_mission(MissionPlan(items)), 20.0)
+    got = await _upload(mis, items)
     # 4 waypoints became NAV_WAYPOINT + DO_CHANGE_SPEED pairs, all accepted
     sent = tap.sent("sdk", "MISSION_ITEM_INT", t)
     assert [(m.command, m.frame) for m in sent] == [
         (aftc.MAV_CMD_NAV_WAYPOINT, aftc.MAV_FRAME_GLOBAL_RELATIVE_ALT),
         (aftc.MAV_CMD_DO_CHANGE_SPEED, aftc.MAV_FRAME_MISSION)] * len(items)
     assert [m.type for m in tap.sent("ap", "MISSION_ACK", t)] == [aftc.MAV_MISSION_ACCEPTED]
-    got = (await _call(mis.download_mission(), 20.0)).mission_items
     assert len(got) == len(items)
     for g, w in zip(got, items):
         assert (g.latitude_deg, g.longitude_deg) == pytest.approx((w.latitude_deg, w.longitude_deg), abs=1e-7)
@@ -296,11 +324,18 @@ async def _fly(s, tap: Tap, drone, tel, act, mis, watch: Watch, report: dict) ->
              MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=ALT, loiter_time_s=2.0),
              MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=0.0,
                          vehicle_action=action.LAND)]
-    await _call(mis.upload_mission(MissionPlan(extra)), 20.0)
+    back = await _upload(mis, extra)
     commands = [m.command for m in tap.sent("sdk", "MISSION_ITEM_INT", t)]
     assert {aftc.MAV_CMD_NAV_TAKEOFF, aftc.MAV_CMD_NAV_DELAY, aftc.MAV_CMD_NAV_LAND} <= set(commands)
     assert [m.type for m in tap.sent("ap", "MISSION_ACK", t)] == [aftc.MAV_MISSION_ACCEPTED]
-    await _call(mis.upload_mission(MissionPlan(items)), 20.0)
+    assert [b.vehicle_action for b in back] == [e.vehicle_action for e in extra]
+    assert [b.loiter_time_s for b in back] == pytest.approx([e.loiter_time_s for e in extra], nan_ok=True)
+    t = time.monotonic()
+    assert len(await _upload(mis, items)) == len(items)
+    assert [m.type for m in tap.sent("ap", "MISSION_ACK", t)] == [aftc.MAV_MISSION_ACCEPTED]
+    # no upload began before the download after the previous one (what keeps MAVSDK from BUSY)
+    assert tap.kinds("sdk", {"MISSION_COUNT", "MISSION_REQUEST_LIST"}) == \
+        ["MISSION_COUNT", "MISSION_REQUEST_LIST"] * 3
 
     # ---- arm, start the mission ---------------------------------------------------------
     t_arm = t = time.monotonic()

@@ -329,6 +329,57 @@ def test_lost_final_ack_is_repeated_for_duplicate_last_item() -> None:
     assert [type(e) for e in events(vehicle)] == [MissionUploaded]
 
 
+def _quiet_for(vehicle: MissionProtocol, start: float, seconds: float) -> list:
+    """Run the fake clock (timer fired whenever due) and return all the vehicle sent."""
+    sent, now = [], start
+    while now < start + seconds:
+        timer = vehicle.get_timer()
+        if timer is not None and now >= timer:
+            vehicle.handle_timer(now)
+        sent += Link(VEHICLE).carry(vehicle.messages_to_send(now))
+        now += DT
+    return sent
+
+
+def test_back_to_back_uploads_nothing_sent_after_each_ack() -> None:
+    """The vehicle's half of the MAVSDK back-to-back uploads (tests/test_mavsdk.py): after
+    the final ACK it sends nothing unasked (no request retransmit, no second ACK, no
+    MISSION_COUNT) however long the clock runs, which a GCS could take for a new
+    transfer; a lost ACK is repeated once per duplicate last item; a late duplicate of the
+    previous upload's last item during the next upload is not acked (it re-requests)."""
+    vehicle, items = MissionProtocol(*VEHICLE, timeout_s=1.5), make_items(3)
+    # first upload, lossless: exactly the requests and one ACK, then silence
+    replies = exchange(vehicle, [count(3)])
+    for i, item in enumerate(items):
+        replies += exchange(vehicle, [item.to_message(VEHICLE)], now=0.1 * (i + 1))
+    assert [(m.get_type(), m.type if m.get_type() == "MISSION_ACK" else m.seq) for m in replies] == [
+        ("MISSION_REQUEST_INT", 0), ("MISSION_REQUEST_INT", 1), ("MISSION_REQUEST_INT", 2),
+        ("MISSION_ACK", mavlink2.MAV_MISSION_ACCEPTED)]
+    assert vehicle.get_timer() is None
+    assert _quiet_for(vehicle, 0.3, 10 * vehicle.timeout_s) == []
+    # second upload at once, its ACK lost: the GCS resends the last item, acked again, once
+    second = make_items(2)
+    now = 20.0
+    exchange(vehicle, [count(2)], now=now)
+    exchange(vehicle, [second[0].to_message(VEHICLE)], now=now)
+    exchange(vehicle, [second[1].to_message(VEHICLE)], now=now)      # its ACK "lost"
+    [again] = exchange(vehicle, [second[1].to_message(VEHICLE)], now=now + 1.0)
+    assert (again.get_type(), again.type) == ("MISSION_ACK", mavlink2.MAV_MISSION_ACCEPTED)
+    assert _quiet_for(vehicle, now + 1.0, 10 * vehicle.timeout_s) == []
+    # third upload; the second's last item arriving late in it is a wrong seq, not acked
+    now = 40.0
+    [req] = exchange(vehicle, [count(3)], now=now)
+    assert (req.get_type(), req.seq) == ("MISSION_REQUEST_INT", 0)
+    [req] = exchange(vehicle, [second[1].to_message(VEHICLE)], now=now + 0.05)
+    assert (req.get_type(), req.seq) == ("MISSION_REQUEST_INT", 0)
+    for i, item in enumerate(items):
+        replies = exchange(vehicle, [item.to_message(VEHICLE)], now=now + 0.1 * (i + 1))
+    assert [(m.get_type(), m.type) for m in replies] == [("MISSION_ACK", mavlink2.MAV_MISSION_ACCEPTED)]
+    assert _quiet_for(vehicle, now + 0.3, 10 * vehicle.timeout_s) == []
+    assert vehicle.items == tuple(items)
+    assert [type(e) for e in events(vehicle)] == [MissionUploaded] * 3
+
+
 def test_gcs_cancel_keeps_old_mission() -> None:
     vehicle, items = MissionProtocol(*VEHICLE), make_items(3)
     upload(vehicle, items[:2])
