@@ -23,15 +23,60 @@ GCS = ("127.0.0.1", 14550)
 PLANT = ("127.0.0.1", 40000)
 
 
+def new_node(lockstep: bool = True, **params) -> tuple[AutopilotNode, Link]:
+    table = ParamTable(PARAMS)
+    for name, value in params.items():
+        assert table.set(name, value) is None, name
+    gcs_link = Link("gcs", 1, 1, 0, GCS)
+    node = AutopilotNode(NodeConfig(1, lockstep, load_airframe(), Home()), table, [gcs_link],
+                         Link("hil", 1, 1, 2, None), 0.0, 1.7e9)
+    return node, gcs_link
+
+
+def exchange(node: AutopilotNode, server: HilServer, wall: float, lose=lambda: False,
+             to_gcs: list | None = None) -> tuple[bool, int]:
+    """The datagrams of both sides delivered (lose(): that one is dropped); what the node
+    sends its GCS link appended to to_gcs. (anything moved on the HIL link, datagrams lost)."""
+    moved, lost = False, 0
+    for frame in server.datagrams_to_send(wall):
+        moved = True
+        if lose():
+            lost += 1
+            continue
+        node.receive_hil(frame, PLANT, wall)
+    for link, frame, dest in node.datagrams_to_send():
+        if link.name != "hil":
+            if to_gcs is not None:
+                to_gcs.append(frame)
+            continue
+        moved = True
+        if lose():
+            lost += 1
+            continue
+        server.receive_datagram(frame, wall)
+    return moved, lost
+
+
+def idle(node: AutopilotNode, server: HilServer | None, wall: float) -> float:
+    """Nothing in flight: the wall clock on to the next timer, which fires."""
+    timer = server.get_timer() if server is not None else None
+    wall = max(wall, min(timer or wall, node.get_timer(wall)))
+    if server is not None:
+        server.handle_timer(wall)
+    node.service(wall)
+    return wall
+
+
+def send_takeoff(node: AutopilotNode, gcs_link: Link, wall: float, altitude: float = 2.0) -> None:
+    cmd = aftc.MAVLink_command_long_message(1, 1, aftc.MAV_CMD_NAV_TAKEOFF, 0, *[math.nan] * 6, altitude)
+    node.receive_gcs(gcs_link, cmd.pack(aftc.MAVLink(None, 255, 190)), GCS, wall)
+
+
 def run(drop: float, periods: int, seed: int = 1):
     rng = np.random.default_rng(seed)
-    af = load_airframe()
-    gcs_link = Link("gcs", 1, 1, 0, GCS)
-    node = AutopilotNode(NodeConfig(1, True, af, Home()), ParamTable(PARAMS), [gcs_link],
-                         Link("hil", 1, 1, 2, None), 0.0, 1.7e9)
-    plant = Plant(af)
+    node, gcs_link = new_node()
+    plant = Plant(node.cfg.airframe)
     server = HilServer(plant, 1, True)
-    gcs = aftc.MAVLink(None, 255, 190)
     wall = 0.0
     server.start(wall)
     lost = 0
@@ -39,31 +84,14 @@ def run(drop: float, periods: int, seed: int = 1):
     takeoff_sent = False
     while plant.time_usec < periods * 2000 and wall < 600:
         wall += 1e-4
-        moved = False
-        for frame in server.datagrams_to_send(wall):
-            moved = True
-            if rng.random() < drop:
-                lost += 1
-                continue
-            node.receive_hil(frame, PLANT, wall)
-        for link, frame, dest in node.datagrams_to_send():
-            if link.name != "hil":
-                continue
-            moved = True
-            if rng.random() < drop:
-                lost += 1
-                continue
-            server.receive_datagram(frame, wall)
+        moved, n = exchange(node, server, wall, lambda: rng.random() < drop)
+        lost += n
         trace[plant.time_usec] = plant.state
         if not takeoff_sent and node.vehicle.x is not None:
-            cmd = aftc.MAVLink_command_long_message(1, 1, aftc.MAV_CMD_NAV_TAKEOFF, 0,
-                                                    *[math.nan] * 6, 2.0)
-            node.receive_gcs(gcs_link, cmd.pack(gcs), GCS, wall)
+            send_takeoff(node, gcs_link, wall)
             takeoff_sent = True
         if not moved:                       # nothing in flight: let the timers fire
-            wall = max(wall, min(server.get_timer() or wall, node.get_timer(wall)))
-            server.handle_timer(wall)
-            node.service(wall)
+            wall = idle(node, server, wall)
     return trace, lost, server.stats(), node
 
 
@@ -85,11 +113,8 @@ def test_the_plants_answer_comes_out_before_the_periods_telemetry():
     """In lockstep answer_to_send() gives the motor commands alone, as soon as the state is
     handled: the shell sends them first and the plant steps while the node does its
     telemetry, which datagrams_to_send() then gives, without the answer again."""
-    af = load_airframe()
-    gcs_link = Link("gcs", 1, 1, 0, GCS)
-    node = AutopilotNode(NodeConfig(1, True, af, Home()), ParamTable(PARAMS), [gcs_link],
-                         Link("hil", 1, 1, 2, None), 0.0, 1.7e9)
-    server = HilServer(Plant(af), 1, True)
+    node, gcs_link = new_node()
+    server = HilServer(Plant(node.cfg.airframe), 1, True)
     server.start(0.0)
     node.datagrams_to_send()                        # start-up telemetry out of the way
     gcs = aftc.MAVLink(None, 255, 190)
@@ -99,8 +124,7 @@ def test_the_plants_answer_comes_out_before_the_periods_telemetry():
     for i in range(60):                             # 0.1 s or more: ATTITUDE (50 Hz) is due
         wall += 0.002
         if i == 1:                                  # armed, the plant steps on every answer
-            cmd = aftc.MAVLink_command_long_message(1, 1, aftc.MAV_CMD_NAV_TAKEOFF, 0, *[math.nan] * 6, 2.0)
-            node.receive_gcs(gcs_link, cmd.pack(gcs), GCS, wall)
+            send_takeoff(node, gcs_link, wall)
             node.datagrams_to_send()
         if server.get_timer() is not None and server.get_timer() <= wall:
             server.handle_timer(wall)                # the plant's repeat of a held state
@@ -122,3 +146,4 @@ def test_the_plants_answer_comes_out_before_the_periods_telemetry():
     kinds = {aftc.MAVLink(None).parse_char(f).get_type() for link, f, _ in node.datagrams_to_send()
              if link.name == "gcs"}
     assert kinds, "no telemetry after the answer"
+
