@@ -260,11 +260,10 @@ class AutopilotNode:
         v = self.vehicle
         self.stats["states"] += 1
         self._last_state_wall = wall
-        if not v.plant_ok and v.x is not None:
-            self._text(aftc.MAV_SEVERITY_INFO, "Plant state regained")
+        if not v.plant_ok:
+            v.plant_regained()
         if not self.cfg.lockstep:
             self._newest = (t_usec, x)
-            v.plant_ok = True
             return
         if v.armed and self._last_armed and t_usec == self._last_t_usec:
             self.stats["stale_states"] += 1          # a resend: answer again, do not re-run

@@ -18,6 +18,12 @@ Choices:
 - A fault detected by the observer raises a STATUSTEXT, sets the system status
   CRITICAL and, per FS_FAULT_ACTION, may change mode; the reconfiguration itself
   is the core's job.
+- The plant's state lost while armed (`plant_lost`) is an emergency for every
+  FS_PLANT_ACTION, for as long as it is lost: system status EMERGENCY, which the
+  heartbeat repeats (the one STATUSTEXT can be missed). Motors off also disarms; the
+  emergency then stays until the state is back (`plant_regained`), since there is
+  nothing left to be in emergency about once a disarmed vehicle has its state again
+  (it can be armed on the ground again).
 """
 from __future__ import annotations
 
@@ -47,6 +53,7 @@ TOUCHDOWN_SPEED = 0.15           # m/s
 TOUCHDOWN_HOLD_S = 0.5
 AIRBORNE_ALT = 0.3               # m: landed state "in air" above this
 FAULT_ACTIONS = ("continue", "hold", "land", "rtl")
+PLANT_LOST = "plant state lost"  # the emergency of a plant lost while armed
 
 
 @dataclass(frozen=True)
@@ -107,9 +114,12 @@ class Vehicle:
 
     # ---- the control period -------------------------------------------------
     def control(self, t: float, x: np.ndarray) -> np.ndarray:
-        """One control period at time t on measured state x (12): rotor commands (4, rad/s)."""
+        """One control period at time t on measured state x (12): rotor commands (4, rad/s).
+        The first state counts as the plant's (for a caller that does not call
+        plant_regained itself)."""
+        if not self.plant_ok:
+            self.plant_regained()
         self.t, self.x = float(t), x
-        self.plant_ok = True
         if not self.armed:
             self._w[:] = 0.0
             self._ref = self._rest_row(x)
@@ -205,7 +215,6 @@ class Vehicle:
         self.armed, self._airborne, self._touchdown_s = True, False, 0.0
         self._fault_reported = False
         self._isolated_reported[:] = False
-        self.emergency = ""
         self._ref = self._rest_row(self.x)
         self._text(aftc.MAV_SEVERITY_INFO, "Armed")
         self._switch(self.mode)          # (re)build the path of the current mode from rest
@@ -323,13 +332,30 @@ class Vehicle:
         return self._ref[:3].copy()
 
     def plant_lost(self) -> None:
-        """The plant's state stopped arriving (shell's failsafe timer)."""
-        if self.plant_ok:
-            self.plant_ok = False
-            self._text(aftc.MAV_SEVERITY_EMERGENCY, "Plant state lost")
-        if self.armed and self.cfg.failsafe.plant_action == PlantAction.MOTORS_OFF:
-            self.emergency = "plant state lost"
+        """The plant's state stopped arriving (the node's failsafe timer). Armed, an
+        emergency until plant_regained whatever FS_PLANT_ACTION: motors off disarms,
+        hold the last command keeps the rotors at it (the node stops stepping the core)."""
+        if not self.plant_ok:
+            return
+        self.plant_ok = False
+        self._text(aftc.MAV_SEVERITY_EMERGENCY, "Plant state lost")
+        if not self.armed:
+            return
+        self.emergency = PLANT_LOST
+        if self.cfg.failsafe.plant_action == PlantAction.MOTORS_OFF:
             self._disarm()
+
+    def plant_regained(self) -> None:
+        """The plant's state arrives: the first one, or the first after plant_lost. Then a
+        STATUSTEXT and the lost plant's emergency over."""
+        if self.plant_ok:
+            return
+        self.plant_ok = True
+        if self.x is None:
+            return
+        self._text(aftc.MAV_SEVERITY_INFO, "Plant state regained")
+        if self.emergency == PLANT_LOST:
+            self.emergency = ""
 
     def gcs_lost(self) -> None:
         if not self.gcs_ok:
@@ -398,7 +424,7 @@ class Vehicle:
 
     @property
     def system_status(self) -> str:
-        if self.emergency:
+        if self.emergency or (self.armed and not self.plant_ok):
             return "emergency"
         if self.armed and self.cstate.fdi[0, 0] > 0.5:
             return "critical"

@@ -44,19 +44,26 @@ class Sitl:
     ports: dict
     data_dir: Path
     logs: dict = field(default_factory=dict)
+    clock: tuple[bool, float] = (True, 1.0)           # (lockstep, speedup) of both processes
+    instance: int = 0
+    restarted: list = field(default_factory=list)    # plants started by start_another_sim
+
+    def start_another_sim(self, extra: tuple[str, ...] = ()) -> subprocess.Popen:
+        """A new aftc-sim on the same HIL port (the old one gone), with the same clock;
+        `sitl` stops it at the end with the rest (logs["sim2"], ...)."""
+        proc = start_sim(self.ports, self.instance, *self.clock, extra)
+        self.restarted.append(proc)
+        return proc
 
     # ---- helpers for tests ---------------------------------------------------------
     def recv(self, kind: str | list[str], timeout: float = 5.0, cond=None):
         """Next message of `kind` from our vehicle satisfying cond, or None after timeout."""
-        kinds = [kind] if isinstance(kind, str) else kind
-        deadline = time.monotonic() + timeout
-        while (left := deadline - time.monotonic()) > 0:
-            m = self.conn.recv_match(type=kinds, blocking=True, timeout=min(left, 0.5))
-            if m is None or m.get_srcSystem() != self.sysid:
-                continue
-            if cond is None or cond(m):
-                return m
-        return None
+        return recv_from(self.conn, self.sysid, kind, timeout, cond)
+
+    def ground_station(self, link: str = "api"):
+        """Another ground station, on the port the vehicle sends a link of to (`ports`
+        key: "api", the API link's): a pymavlink connection for recv_from; close it."""
+        return connect(f"udpin:127.0.0.1:{self.ports[link]}", source_system=254)
 
     def heartbeat(self) -> None:
         self.conn.mav.heartbeat_send(aftc.MAV_TYPE_GCS, aftc.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -133,6 +140,19 @@ class Sitl:
         return None
 
 
+def recv_from(conn, sysid: int, kind: str | list[str], timeout: float = 5.0, cond=None):
+    """Next message of `kind` from system sysid on conn satisfying cond, or None after timeout."""
+    kinds = [kind] if isinstance(kind, str) else kind
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        m = conn.recv_match(type=kinds, blocking=True, timeout=min(left, 0.5))
+        if m is None or m.get_srcSystem() != sysid:
+            continue
+        if cond is None or cond(m):
+            return m
+    return None
+
+
 def start_autopilot(data_dir: Path, ports: dict, instance: int, lockstep: bool, speedup: float,
                     extra: tuple[str, ...] = ()) -> subprocess.Popen:
     return processes.start_autopilot(instance, ports, data_dir, lockstep=lockstep, speedup=speedup,
@@ -154,7 +174,7 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
     v = start_vehicle(instance, data_dir=data_dir, lockstep=lockstep, speedup=speedup, port_map=p,
                       autopilot_args=ap_args, sim_args=sim_args, with_sim=with_sim, cwd=ROOT)
     ap, sim = v.autopilot, v.sim
-    s = Sitl(ap, sim, conn, 1 + instance, p, data_dir)
+    s = Sitl(ap, sim, conn, 1 + instance, p, data_dir, clock=(lockstep, speedup), instance=instance)
     try:
         if s.recv("HEARTBEAT", timeout=20.0) is None:
             raise RuntimeError("no heartbeat from the autopilot: "
@@ -163,6 +183,8 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
             raise RuntimeError("the autopilot reports no state from the plant")
         yield s
     finally:
+        for k, proc in enumerate(s.restarted):
+            s.logs[f"sim{k + 2}"] = stop(proc)
         v.stop()
         s.logs.update(v.logs)
         conn.close()

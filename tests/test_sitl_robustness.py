@@ -27,7 +27,7 @@ from firmware_py.mavlink import modes
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID, actuator_message, odometry_message
 from gcs_scripts.missions import helix_mission
-from sitl import ROOT, free_ports, sitl
+from sitl import ROOT, free_ports, recv_from, sitl
 
 NAN, INF = math.nan, math.inf
 GCS_IDS = (255, 190)                         # the harness GCS's (sysid, compid)
@@ -668,33 +668,71 @@ def test_bad_autopilot_arguments_as_processes(tmp_path, busy_port):
 
 # ---- 5. failsafes -------------------------------------------------------------------------
 
-def test_plant_killed_in_flight_motors_off_failsafe(tmp_path):
-    with sitl(tmp_path, ap_args=("--param", "FS_PLANT_ACTION=motors_off")) as s:
-        s.heartbeat()
-        takeoff(s)
-        hb = s.recv("HEARTBEAT", timeout=5.0)
-        assert hb.base_mode & ARMED_FLAG and hb.system_status == aftc.MAV_STATE_ACTIVE
-        st = s.recv("SYS_STATUS", timeout=5.0)
-        assert st.onboard_control_sensors_health & SENSORS == SENSORS
-        s.sim.kill()                                   # SIGKILL: no goodbye, states just stop
-        t_kill = time.monotonic()
-        assert ends_within(s.sim, None, 5.0) < 5.0
-        lost = statustext(s, "Plant state lost", timeout=10.0)
-        assert lost is not None and lost.severity == aftc.MAV_SEVERITY_EMERGENCY
-        t_lost = time.monotonic() - t_kill
-        assert statustext(s, "Disarmed", timeout=5.0) is not None
-        hb = s.recv("HEARTBEAT", timeout=5.0, cond=lambda m: not m.base_mode & ARMED_FLAG)
-        assert hb is not None and hb.system_status == aftc.MAV_STATE_EMERGENCY
-        st = s.recv("SYS_STATUS", timeout=5.0, cond=lambda m: m.onboard_control_sensors_health & SENSORS == 0)
-        assert st is not None and st.onboard_control_sensors_present & SENSORS == SENSORS
-        # nothing hangs: the autopilot answers, refuses to arm without a plant, streams on
-        assert s.command(ARM, 1) == DENIED
-        assert param_value(s, "FS_PLANT_ACTION") == 0
-        assert s.recv("HEARTBEAT", timeout=5.0) is not None
-        assert s.autopilot.poll() is None
-    print(f"plant state lost reported {t_lost:.2f} s after the kill")
+CLOCKS = pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+EMERGENCY, ACTIVE, STANDBY = aftc.MAV_STATE_EMERGENCY, aftc.MAV_STATE_ACTIVE, aftc.MAV_STATE_STANDBY
+CONTROL = (aftc.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | aftc.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | aftc.MAV_SYS_STATUS_SENSOR_YAW_POSITION | aftc.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+           | aftc.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+
+
+def kill_plant(s) -> float:
+    """SIGKILL the plant (no goodbye, its states just stop); the monotonic time of the kill."""
+    s.sim.kill()
+    t_kill = time.monotonic()
+    assert ends_within(s.sim, None, 5.0) < 5.0
+    return t_kill
+
+
+@CLOCKS
+@pytest.mark.parametrize("action", ["motors_off", "hold_command"])
+def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lockstep):
+    """What docs/mavlink.md promises a ground station that missed the STATUSTEXT (a second
+    one, on the API link, reads only what repeats): EMERGENCY in every heartbeat while the
+    plant is lost, with either FS_PLANT_ACTION, and SYS_STATUS's sensors and control
+    unhealthy. Motors off disarms; its emergency ends when a plant is back (STANDBY)."""
+    armed_while_lost = action == "hold_command"
+    with sitl(tmp_path, lockstep=lockstep, ap_args=("--param", f"FS_PLANT_ACTION={action}")) as s:
+        api = s.ground_station("api")
+        try:
+            s.heartbeat()
+            takeoff(s)
+            hb = recv_from(api, s.sysid, "HEARTBEAT", timeout=10.0)
+            assert hb.base_mode & ARMED_FLAG and hb.system_status == ACTIVE
+            st = recv_from(api, s.sysid, "SYS_STATUS", timeout=10.0)
+            assert st.onboard_control_sensors_health & (SENSORS | CONTROL) == SENSORS | CONTROL
+            t_kill = kill_plant(s)
+            lost = statustext(s, "Plant state lost", timeout=10.0)
+            assert lost is not None and lost.severity == aftc.MAV_SEVERITY_EMERGENCY
+            t_lost = time.monotonic() - t_kill
+            assert (statustext(s, "Disarmed", timeout=5.0) is None) == armed_while_lost
+            hb = recv_from(api, s.sysid, "HEARTBEAT", timeout=10.0, cond=lambda m: m.system_status == EMERGENCY)
+            assert hb is not None
+            beats = [recv_from(api, s.sysid, "HEARTBEAT", timeout=5.0) for _ in range(3)]   # 1 Hz: ~3 s
+            assert all(b is not None and b.system_status == EMERGENCY for b in beats), beats
+            assert all(bool(b.base_mode & ARMED_FLAG) == armed_while_lost for b in beats), beats
+            st = recv_from(api, s.sysid, "SYS_STATUS", timeout=10.0)
+            assert st is not None and st.onboard_control_sensors_health & (SENSORS | CONTROL) == 0
+            assert st.onboard_control_sensors_present & (SENSORS | CONTROL) == SENSORS | CONTROL
+            # nothing hangs: the autopilot answers, refuses to arm without a plant, streams on
+            assert param_value(s, "FS_PLANT_ACTION") == int(armed_while_lost)
+            assert s.autopilot.poll() is None
+            if not armed_while_lost:
+                assert s.command(ARM, 1) == DENIED
+                # a plant again: disarmed with its state, nothing left to be in emergency about
+                s.start_another_sim()
+                assert statustext(s, "Plant state regained", timeout=20.0) is not None
+                hb = recv_from(api, s.sysid, "HEARTBEAT", timeout=10.0,
+                               cond=lambda m: m.system_status != EMERGENCY)
+                assert hb is not None and hb.system_status == STANDBY and not hb.base_mode & ARMED_FLAG
+                st = recv_from(api, s.sysid, "SYS_STATUS", timeout=10.0,
+                               cond=lambda m: m.onboard_control_sensors_health & SENSORS)
+                assert st is not None
+        finally:
+            api.close()
+    print(f"{action}: plant state lost reported {t_lost:.2f} s after the kill")
     assert 0.4 < t_lost < 5.0                          # FS_PLANT_TIMEOUT 0.5 s of wall time
     assert s.logs["sim"][0] == -signal.SIGKILL
+    assert all(proc.poll() is not None for proc in s.restarted)
     assert_summary(s.logs["autopilot"], "aftc-autopilot")
 
 

@@ -289,6 +289,23 @@ def test_sys_status():
     assert not healthy.onboard_control_sensors_enabled & (xy | motors)
 
 
+def test_plant_lost_in_flight():
+    """What repeats while the plant is lost, armed: EMERGENCY, and the plant's sensors and
+    every control loop (enabled, armed) unhealthy; the motors' health is the FDI's."""
+    control = (aftc.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | aftc.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+               | aftc.MAV_SYS_STATUS_SENSOR_YAW_POSITION | aftc.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+               | aftc.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+    sensors = (aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO | aftc.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+               | aftc.MAV_SYS_STATUS_SENSOR_GPS)
+    snap = snapshot(plant_ok=False, status="emergency", detected=False)
+    hb = one("HEARTBEAT", snap)
+    assert hb.system_status == aftc.MAV_STATE_EMERGENCY and hb.base_mode & aftc.MAV_MODE_FLAG_SAFETY_ARMED
+    s = one("SYS_STATUS", snap)
+    assert s.onboard_control_sensors_enabled & (sensors | control) == sensors | control
+    assert s.onboard_control_sensors_health & (sensors | control | aftc.MAV_SYS_STATUS_PREARM_CHECK) == 0
+    assert s.onboard_control_sensors_health & aftc.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+
+
 def test_before_first_state():
     snap = snapshot(x=None, plant_ok=False, armed=False, status="boot", mode="hold")
     for name in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",

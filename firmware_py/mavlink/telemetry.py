@@ -11,10 +11,11 @@ Choices where the spec leaves room:
 - Messages of the measured state (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
   GLOBAL_POSITION_INT, GPS_RAW_INT, VFR_HUD) are skipped (``[]``) while there is no
   state or it is not finite; the others only read the autopilot's own variables.
-- SYS_STATUS: gyro, accel and GPS are the plant's state (healthy while it is fresh);
-  rate, attitude, yaw, altitude and position control and the motor outputs are enabled
-  while armed; MOTOR_OUTPUTS is unhealthy once a fault is detected; PREARM_CHECK is
-  healthy when the vehicle could arm (plant state fresh). Battery fields are "not sent".
+- SYS_STATUS: gyro, accel and GPS are the plant's state; they and rate, attitude, yaw,
+  altitude and position control are healthy while it is fresh (no control without it);
+  the controls and the motor outputs are enabled while armed; MOTOR_OUTPUTS is unhealthy
+  once a fault is detected; PREARM_CHECK is healthy when the vehicle could arm (plant
+  state fresh). Battery fields are "not sent".
 - GPS_RAW_INT is a perfect receiver with nominal good-fix numbers (3D, 12 satellites,
   DOP 1.0, 0.3 m / 0.5 m accuracy); cog is UINT16_MAX below 0.1 m/s, where the
   direction of motion is undefined. The flat earth has no geoid: alt_ellipsoid = alt.
