@@ -5,8 +5,9 @@ out (`datagrams_to_send`), next deadline (`get_timer`, wall clock). The asyncio
 shell (`autopilot.py`) only moves bytes and time.
 
 Clocks:
-- vehicle time: the plant's timestamps in lockstep, the loop's own schedule in
-  real time. The controller, navigator and FDI run on it.
+- vehicle time: the plant's timestamps in lockstep (a restarted plant's, whose clock
+  starts again, offset to continue it), the loop's own schedule in real time. The
+  controller, navigator and FDI run on it.
 - link time: advances by max(vehicle time elapsed, wall time elapsed), so telemetry
   streams are paced in simulated time when a lockstep flight runs faster than real
   time (a log gets its 50 Hz per simulated second) and still flow while the plant's
@@ -106,7 +107,8 @@ class AutopilotNode:
         self._unix0 = unix_now
         self.plant_addr: Addr | None = None
         self._last_state_wall: float | None = None
-        self._last_t_usec = -1
+        self._last_t_usec = -1                   # lockstep: the plant's last timestamp run
+        self._t_offset_usec = 0                  # lockstep: vehicle time - the plant's time
         self._last_armed = False
         self._newest: tuple[int, np.ndarray] | None = None
         self._w = np.zeros(4)
@@ -261,7 +263,7 @@ class AutopilotNode:
         self.stats["states"] += 1
         self._last_state_wall = wall
         if not v.plant_ok:
-            v.plant_regained()
+            self._plant_back(t_usec)
         if not self.cfg.lockstep:
             self._newest = (t_usec, x)
             return
@@ -271,13 +273,25 @@ class AutopilotNode:
             self.stats["stale_states"] += 1
             return
         else:
-            self._w = v.control(t_usec / 1e6, x).copy()
+            self._w = v.control((t_usec + self._t_offset_usec) / 1e6, x).copy()
             self._last_t_usec, self._last_armed = t_usec, v.armed
             self.ticks += 1
         self._send_actuators(t_usec)
         # The rest of the period (telemetry) waits until the shell has sent the answer
         # (answer_to_send): the plant then steps while this node does it.
-        self._period_rest = (wall, t_usec / 1e6)
+        self._period_rest = (wall, (t_usec + self._t_offset_usec) / 1e6)
+
+    def _plant_back(self, t_usec: int) -> None:
+        """The plant's first state, or its first since it was declared lost. In lockstep a
+        timestamp before the last one run is a restarted plant: a new timeline, which the
+        vehicle's clock continues (never going back) and no state of it is stale. A plant
+        that only stalled in lockstep continues its timeline, its clock having stood still
+        with its state; in real time the plant's time went on without the controller."""
+        same_timeline = self.cfg.lockstep and t_usec >= self._last_t_usec
+        if self.cfg.lockstep and not same_timeline:
+            self._t_offset_usec += self._last_t_usec + round(self.dt * 1e6) - t_usec
+            self._last_t_usec = -1
+        self.vehicle.plant_regained(same_timeline)
 
     def _finish_period(self) -> None:
         if self._period_rest is not None:

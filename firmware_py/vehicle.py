@@ -24,6 +24,12 @@ Choices:
   emergency then stays until the state is back (`plant_regained`), since there is
   nothing left to be in emergency about once a disarmed vehicle has its state again
   (it can be armed on the ground again).
+- A plant back on a new timeline (restarted) is taken back from where the vehicle
+  is, not from the controller's memory of before the outage: the core afresh as at
+  arming, the reference at the measured position and velocity (at most the speed in
+  force), then the current mode from there (hold: a straight flight back to the
+  point it was holding; the other modes rebuild their path). A plant that only
+  stalled, its clock standing still with its state (lockstep), continues as it was.
 """
 from __future__ import annotations
 
@@ -103,6 +109,7 @@ class Vehicle:
         self._touchdown_s = 0.0
         self._fault_reported = False
         self._isolated_reported = np.zeros(4, dtype=bool)
+        self._retake = False             # the plant came back restarted: next period retakes
         self._takeoff_alt = cfg.nav.takeoff_alt_m
         self._ref = np.zeros(11)
         self._w = np.zeros(4)
@@ -124,6 +131,8 @@ class Vehicle:
             self._w[:] = 0.0
             self._ref = self._rest_row(x)
             return self._w
+        if self._retake:
+            self._retake_from(x)
         if self._path is None:
             self._set_path("hold", hold_path(self._ref, self.cfg.nav.accel_m_s2), 0)
         tau = self.t - self._path_t0
@@ -211,10 +220,8 @@ class Vehicle:
                 return why
         if self.x is None:
             return "no vehicle state yet"
-        self.cstate = CoreState.new(1)
-        self.armed, self._airborne, self._touchdown_s = True, False, 0.0
-        self._fault_reported = False
-        self._isolated_reported[:] = False
+        self.armed = True
+        self._restart_core(self.x)
         self._ref = self._rest_row(self.x)
         self._text(aftc.MAV_SEVERITY_INFO, "Armed")
         self._switch(self.mode)          # (re)build the path of the current mode from rest
@@ -296,10 +303,13 @@ class Vehicle:
             return "not flying"
         if not np.all(np.isfinite(target)) or target[2] < 0.5:
             return "target must be finite and at least 0.5 m above home"
-        v = speed if speed and speed > 0 else self.speed
         self.mode = "hold"
-        self._set_path("goto", goto_path(self._ref, target, v, self.cfg.nav.accel_m_s2), 0)
+        self._goto(target, speed if speed and speed > 0 else self.speed)
         return None
+
+    def _goto(self, target: np.ndarray, speed: float, yaw: float = math.nan) -> None:
+        """Hold mode's path to a point: from the reference, straight there, held."""
+        self._set_path("goto", goto_path(self._ref, target, speed, self.cfg.nav.accel_m_s2, yaw=yaw), 0)
 
     def change_speed(self, speed: float) -> str | None:
         if not (math.isfinite(speed) and 0.1 <= speed <= 20.0):
@@ -345,9 +355,12 @@ class Vehicle:
         if self.cfg.failsafe.plant_action == PlantAction.MOTORS_OFF:
             self._disarm()
 
-    def plant_regained(self) -> None:
+    def plant_regained(self, same_timeline: bool = False) -> None:
         """The plant's state arrives: the first one, or the first after plant_lost. Then a
-        STATUSTEXT and the lost plant's emergency over."""
+        STATUSTEXT, the lost plant's emergency over and, armed, unless the plant continues
+        the timeline it stopped on (lockstep: its clock stood still with its state, the
+        controller missed nothing), the next control period takes the vehicle back from
+        where it is (see the module's notes)."""
         if self.plant_ok:
             return
         self.plant_ok = True
@@ -356,6 +369,7 @@ class Vehicle:
         self._text(aftc.MAV_SEVERITY_INFO, "Plant state regained")
         if self.emergency == PLANT_LOST:
             self.emergency = ""
+        self._retake = self.armed and not same_timeline
 
     def gcs_lost(self) -> None:
         if not self.gcs_ok:
@@ -402,6 +416,26 @@ class Vehicle:
         row[0], row[1], row[2] = x[0], x[2], max(0.0, x[4])
         row[9] = x[10]
         return row
+
+    def _restart_core(self, x: np.ndarray) -> None:
+        """The core afresh (observer, integrals, FDI) and the flight's own state from x."""
+        self.cstate = CoreState.new(1)
+        self._fault_reported, self._retake = False, False
+        self._isolated_reported[:] = False
+        self._airborne, self._touchdown_s = bool(x[4] > AIRBORNE_ALT), 0.0
+
+    def _retake_from(self, x: np.ndarray) -> None:
+        """A restarted plant's first period: the vehicle taken back from where it is."""
+        held = self._path.ref(math.inf) if self._path is not None else None
+        self._restart_core(x)
+        self._airborne |= self.mode == "land"        # a landing restarted on the ground ends
+        self._ref = self._rest_row(x)
+        v = x[1:6:2]
+        self._ref[3:6] = v * min(1.0, self.speed / max(float(np.linalg.norm(v)), 1e-9))
+        if self.mode == "hold" and held is not None:
+            self._goto(held[:3], self.speed, yaw=held[9])     # back to the point it held
+        else:
+            self._switch(self.mode)
 
     def _text(self, severity: int, text: str) -> None:
         self.events.append(("text", (severity, text)))

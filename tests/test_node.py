@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from firmware_py.airframe import load_airframe
 from firmware_py.autopilot_node import AutopilotNode, NodeConfig
@@ -147,3 +148,143 @@ def test_the_plants_answer_comes_out_before_the_periods_telemetry():
              if link.name == "gcs"}
     assert kinds, "no telemetry after the answer"
 
+
+# ---- the plant lost, stalled, restarted ------------------------------------------------
+
+SENSORS_AND_CONTROL = (aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO | aftc.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | aftc.MAV_SYS_STATUS_SENSOR_GPS | aftc.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                       | aftc.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+
+
+class Rig:
+    """A node and its plant wired by hand on a fake wall clock, in lockstep or in real time
+    (the plant stepped on its timer and the node ticked, every period), taking off.
+    `gcs`: the frames the node sent its GCS link; `trace`: the plant's state by its time."""
+
+    def __init__(self, lockstep: bool = True, altitude: float = 2.0, **params):
+        self.node, gcs_link = new_node(lockstep, **params)
+        self.lockstep, self.wall, self.gcs = lockstep, 0.0, []
+        self.new_plant()
+        exchange(self.node, self.server, self.wall)            # the first state
+        if not lockstep:
+            self.node.tick(self.wall)
+        send_takeoff(self.node, gcs_link, self.wall, altitude)
+
+    def new_plant(self) -> None:
+        self.server = HilServer(Plant(self.node.cfg.airframe), 1, self.lockstep)
+        self.server.start(self.wall)
+        self.trace: dict = {}
+
+    def fly(self, until_s: float, wall_s: float = 600.0) -> None:
+        """Until the plant's clock reaches until_s, or for wall_s of wall time (the clock of
+        a disarmed lockstep plant on the ground stands still)."""
+        node, server, end = self.node, self.server, self.wall + wall_s
+        while server.plant.time_usec < until_s * 1e6 and self.wall < end:
+            if self.lockstep:
+                self.wall += 1e-4
+                moved, _ = exchange(node, server, self.wall, to_gcs=self.gcs)
+                if not moved:
+                    self.wall = idle(node, server, self.wall)
+            else:
+                self.wall += node.dt
+                server.handle_timer(self.wall)
+                exchange(node, server, self.wall, to_gcs=self.gcs)
+                node.tick(self.wall)
+                exchange(node, server, self.wall, to_gcs=self.gcs)
+            self.trace[server.plant.time_usec] = server.plant.state
+
+    def silence(self, seconds: float) -> None:
+        """No state for `seconds` of wall time (the plant stalled, or gone): the node's timers
+        (and, in real time, its loop) only."""
+        end = self.wall + seconds
+        while self.wall < end:
+            if self.lockstep:
+                self.wall += 0.01
+                self.node.service(self.wall)
+            else:
+                self.wall += self.node.dt
+                self.node.tick(self.wall)
+            self.gcs += [frame for link, frame, _ in self.node.datagrams_to_send() if link.name == "gcs"]
+
+    def seen(self, kind: str, after_text: str) -> list:
+        """The messages of a kind the GCS link had since the STATUSTEXT after_text (last one)."""
+        rx = aftc.MAVLink(None)
+        msgs = [m for f in self.gcs for m in rx.parse_buffer(f) or []]
+        texts = [getattr(m, "text", None) for m in msgs]
+        assert after_text in texts, after_text
+        return [m for m in msgs[len(texts) - texts[::-1].index(after_text):] if m.get_type() == kind]
+
+    def assert_lost_seen(self, armed: bool) -> None:
+        """What repeats while the plant is lost: EMERGENCY in the heartbeat, sensors and
+        control unhealthy in SYS_STATUS."""
+        beats, status = (self.seen(kind, "Plant state lost") for kind in ("HEARTBEAT", "SYS_STATUS"))
+        assert len(beats) >= 1 and len(status) >= 3
+        assert all(b.system_status == aftc.MAV_STATE_EMERGENCY for b in beats)
+        assert all(bool(b.base_mode & aftc.MAV_MODE_FLAG_SAFETY_ARMED) == armed for b in beats)
+        assert all(st.onboard_control_sensors_health & SENSORS_AND_CONTROL == 0 for st in status)
+
+
+def test_a_stalled_lockstep_plant_is_an_emergency_then_resumes_its_flight_unchanged():
+    """Its clock stood still with its state: the same timeline, nothing re-initialised, the
+    flight the same to the bit as one without the stall (lockstep's repeatability)."""
+    clean = Rig()
+    clean.fly(4.0)
+    rig = Rig()
+    rig.fly(3.0)
+    assert rig.node.vehicle.system_status == "active"
+    rig.silence(2.5)                                     # > FS_PLANT_TIMEOUT (0.5 s)
+    rig.assert_lost_seen(armed=True)
+    rig.fly(4.0)
+    assert rig.seen("HEARTBEAT", "Plant state regained")[-1].system_status == aftc.MAV_STATE_ACTIVE
+    common = sorted(set(clean.trace) & set(rig.trace))
+    assert len(common) > 400
+    assert all(np.array_equal(clean.trace[t], rig.trace[t]) for t in common)
+
+
+HOLD_M = 5.0
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+@pytest.mark.parametrize("action", [0, 1], ids=["motors_off", "hold_command"])
+def test_a_restarted_plant_is_taken_from_where_it_is(action, lockstep):
+    """The new plant's clock starts at 0, on the ground: in lockstep not stale states but a
+    new timeline (vehicle time goes on); the core afresh, back up to the 5 m hold without
+    overshoot (hold_command); disarmed, the emergency over (motors_off)."""
+    rig = Rig(lockstep, HOLD_M, FS_PLANT_ACTION=action)
+    rig.fly(9.0)
+    v = rig.node.vehicle
+    assert v.mode == "hold" and abs(v.reference_position()[2] - HOLD_M) < 1e-9
+    t_before = v.t
+    rig.silence(2.5)
+    rig.assert_lost_seen(armed=bool(action))
+    assert v.armed == bool(action)
+    rig.new_plant()
+    rig.fly(15.0, wall_s=600.0 if action or not lockstep else 3.0)
+    assert v.t > t_before and rig.node.stats["stale_states"] == 0
+    status = rig.seen("SYS_STATUS", "Plant state regained")
+    assert status and all(st.onboard_control_sensors_health & aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                          for st in status[1:])
+    beat = rig.seen("HEARTBEAT", "Plant state regained")[-1]
+    alt = np.array([x[4] for x in rig.trace.values()])
+    if action:
+        assert beat.system_status == aftc.MAV_STATE_ACTIVE and v.armed and v.t > t_before + 14.0
+        assert alt.min() < 0.1 and alt.max() < HOLD_M + 0.05 and abs(alt[-1] - HOLD_M) < 0.02
+    else:
+        assert beat.system_status == aftc.MAV_STATE_STANDBY and not v.armed
+        assert v.prearm_failure() is None                # it can be armed again on the ground
+
+
+def test_a_landing_taken_back_on_the_ground_ends_in_touchdown():
+    """Landing when the plant went, a new one on the ground: the landing goes on from
+    there and ends as landings do (touchdown detected, disarmed), not pressing down armed."""
+    rig = Rig()
+    rig.fly(5.0)
+    v = rig.node.vehicle
+    assert v.set_mode("land") is None
+    rig.fly(6.0)
+    rig.silence(1.0)
+    rig.new_plant()
+    rig.fly(10.0, wall_s=30.0)
+    assert not v.armed and v.mode == "land"
+    texts = [m.text for m in rig.seen("STATUSTEXT", "Plant state regained")]
+    assert "Landing detected, disarmed" in texts

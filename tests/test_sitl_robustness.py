@@ -736,6 +736,52 @@ def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lo
     assert_summary(s.logs["autopilot"], "aftc-autopilot")
 
 
+HOLD_ALT = 5.0
+
+
+@CLOCKS
+def test_restarted_plant_is_taken_back_to_the_hold(tmp_path, lockstep):
+    """A hover at 5 m, the plant killed and a new one started on the ground (its clock
+    from 0 again): the autopilot takes it from there, afresh, and flies back to the point
+    it held without overshooting it by 0.5 m, the heartbeat ACTIVE again. In real time the
+    FDI is off: on a loaded machine the plant skips periods, and the states that then come
+    twice look like a thrust deficit on every motor during a climb (CRITICAL, not this test's
+    subject; tests/test_node.py flies the real-time restart on an exact schedule, FDI on)."""
+    fdi_off = () if lockstep else ("--param", "FDI_MIN_ALT=100")
+    with sitl(tmp_path, lockstep=lockstep, ap_args=fdi_off) as s:   # FS_PLANT_ACTION: hold the command
+        s.heartbeat()
+        takeoff(s, HOLD_ALT)
+        hold = modes.custom_mode_of("hold")
+        assert s.recv("HEARTBEAT", timeout=30.0, cond=lambda m: m.custom_mode == hold) is not None
+        target = s.recv("POSITION_TARGET_LOCAL_NED", timeout=10.0)
+        held = (target.x, target.y, target.z)
+        assert abs(-target.z - HOLD_ALT) < 1e-3 and abs(target.vz) < 1e-3
+        kill_plant(s)
+        assert statustext(s, "Plant state lost", timeout=10.0) is not None
+        s.start_another_sim(("--start", "2,1,0,0.3"))        # elsewhere on the ground, yawed
+        assert statustext(s, "Plant state regained", timeout=20.0) is not None
+        samples, texts = [], []                              # (vehicle time s, altitude m, at the hold)
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and (not samples or samples[-1][0] - samples[0][0] < 15.0):
+            m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+            assert m is not None, texts
+            if m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            else:
+                samples.append((m.time_boot_ms * 1e-3, -m.z, math.dist((m.x, m.y, m.z), held) < 0.1))
+        hb = s.recv("HEARTBEAT", timeout=10.0, cond=lambda m: m.system_status == ACTIVE)
+        assert hb is not None and hb.base_mode & ARMED_FLAG and hb.custom_mode == hold, (hb, texts)
+    t, alts, _ = zip(*samples)
+    top = max(alts)
+    print(f"{'lockstep' if lockstep else 'real time'}: after the restart lowest {min(alts):.2f} m, "
+          f"highest {top:.4f} m: {top - HOLD_ALT:+.4f} m over the {HOLD_ALT} m hold")
+    assert t[-1] - t[0] >= 15.0 and min(alts) < 0.5       # the new plant did start on the ground
+    assert all(b >= a for a, b in zip(t, t[1:]))            # vehicle time never went back
+    assert top <= HOLD_ALT + 0.5
+    assert all(ok for ti, _, ok in samples if ti > t[-1] - 4.0), ("not back at the hold, or not staying", texts)
+    assert all(proc.poll() is not None for proc in s.restarted)
+
+
 def test_gcs_heartbeat_lost_in_flight_lands(tmp_path):
     land, hold = modes.custom_mode_of("land"), modes.custom_mode_of("hold")
     with sitl(tmp_path, ap_args=("--param", "FS_GCS_TIMEOUT=1", "--param", "FS_GCS_ACTION=2")) as s:
