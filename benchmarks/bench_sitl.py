@@ -43,7 +43,7 @@ from firmware_py.mavlink import hil  # noqa: E402
 from firmware_py.mavlink.dialect import aftc  # noqa: E402
 from firmware_py.mavlink.link import Link  # noqa: E402
 from firmware_py.mavlink.params import ParamTable  # noqa: E402
-from firmware_py.parameters import PARAMS  # noqa: E402
+from firmware_py.params.declarations import PARAMS  # noqa: E402
 from firmware_py.realtime import usable_cpus  # noqa: E402
 from gcs_scripts.link.missions import helix_mission  # noqa: E402
 from sim_bridge.plant.plant import Plant, initial_state  # noqa: E402

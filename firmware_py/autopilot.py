@@ -33,7 +33,9 @@ from firmware_py.mavlink.params import ParamTable
 from firmware_py.realtime import Ticker, add_realtime_options, apply_realtime_options
 from firmware_py.mavlink.udp import add_hil_options, bound_socket, spin_receive
 from firmware_py.node import COMPID, AutopilotNode, NodeConfig
-from firmware_py.parameters import PARAMS, add_param_arguments, gains_values, params_from_args
+from firmware_py.params.binding import gains_values
+from firmware_py.params.cli import add_param_arguments, params_from_args
+from firmware_py.params.declarations import PARAMS
 
 log = logging.getLogger("aftc.autopilot")
 

@@ -37,8 +37,8 @@ from firmware_py.nav.path import (Path, goto_path, hold_path, land_path, mission
                                   takeoff_path)
 from firmware_py.nav.plan import NavItem, PlanError, plan_from_items
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.parameters import (FailsafeSettings, NavSettings, PlantAction, core_config_from,
-                                    failsafe_settings_from, nav_settings_from)
+from firmware_py.params.binding import core_config_from, failsafe_settings_from, nav_settings_from
+from firmware_py.params.settings import FailsafeSettings, NavSettings, PlantAction
 
 MAX_TILT_TO_ARM = 0.35           # rad: refuse to arm a vehicle lying on its side
 MAX_ALT_TO_ARM = 0.5             # m above home: arm on the ground only

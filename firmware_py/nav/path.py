@@ -50,7 +50,7 @@ from firmware_py.frames import wrap_pi
 from firmware_py.nav.motion import Piece, Track, brake, curve_motion, profile
 from firmware_py.nav.plan import NavItem
 
-# Defaults, the same as parameters.NavSettings'
+# Defaults, the same as params.settings.NavSettings'
 MISSION_SPEED = 1.0      # m/s
 ACCEL = 1.0              # m/s², peak of speed ramps and of lateral acceleration on curves
 DECEL = 1.0              # m/s², peak when braking the start velocity

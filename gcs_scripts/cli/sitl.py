@@ -202,7 +202,9 @@ def _scenario(sc, faults, sim_time_s: float) -> dict:
     from argparse import Namespace
 
     from firmware_py.mavlink.params import ParamTable
-    from firmware_py.parameters import PARAMS, core_config_from, params_from_args
+    from firmware_py.params.binding import core_config_from
+    from firmware_py.params.cli import params_from_args
+    from firmware_py.params.declarations import PARAMS
 
     table = ParamTable(PARAMS)
     defaults = table.values()

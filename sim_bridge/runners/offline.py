@@ -20,7 +20,8 @@ from firmware_py.core.jit import kernel
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.frames import Home
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.parameters import PARAMS, values_from_core
+from firmware_py.params.binding import values_from_core
+from firmware_py.params.declarations import PARAMS
 from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.dynamics import CRASHED

@@ -32,7 +32,7 @@ from pymavlink import mavutil
 from firmware_py.core.trajectories import Square
 from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
-from firmware_py.parameters import PARAMS
+from firmware_py.params.declarations import PARAMS
 from gcs_scripts.link.connection import connect, use_dialect
 from gcs_scripts.link.missions import helix_mission, square_mission
 from mavproxy_session import start_mavproxy, wpl_text, write_wpl

@@ -15,7 +15,7 @@ from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.link import Link
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.parameters import PARAMS
+from firmware_py.params.declarations import PARAMS
 from sim_bridge.hil.server import HilServer
 from sim_bridge.plant.plant import Plant
 
