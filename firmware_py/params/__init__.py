@@ -2,8 +2,8 @@
 
 - ``parameters.toml``: every parameter, names written out in full, with its type, default,
   range, unit, description and, for an enumeration, the name of each value.
-- ``declarations.py``: reads it (tomllib) into ``PARAMS``, the ``ParamDef``\\ s the MAVLink
-  parameter protocol serves (``ParamTable(PARAMS)``), and ``VALUE_NAMES``.
+- ``declarations.py``: reads it (tomllib) into ``PARAMS`` (the ``ParamDef`` entries the MAVLink
+  parameter protocol serves, ``ParamTable(PARAMS)``) and ``VALUE_NAMES``.
 - ``settings.py``: ``NavSettings``, ``FailsafeSettings`` and the failsafe actions.
 - ``binding.py``: parameter values to and from ``CoreConfig``, ``NavSettings``,
   ``FailsafeSettings``.
