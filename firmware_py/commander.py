@@ -1,9 +1,12 @@
 """MAVLink commands of the vehicle itself: COMMAND_LONG / COMMAND_INT -> Vehicle calls.
 
-Registered on the node's CommandDispatcher (acks, resends and unknown commands are
-its business). A Vehicle refusal (a reason string) becomes MAV_RESULT_DENIED with
-that reason as STATUSTEXT. Fault commands are not here: they belong to the plant
-and the node routes them (see autopilot_node.py).
+`Commander(vehicle, set_current).handlers()` gives the handler of each command, which
+the node registers on its CommandDispatcher (acks, resends and unknown commands are the
+dispatcher's business); `set_current` is how a MISSION_START tells the mission protocol
+its current item. The commander knows the vehicle and that callback, not the node.
+A Vehicle refusal (a reason string) becomes MAV_RESULT_DENIED with that reason as
+STATUSTEXT. Fault commands are not here: they belong to the plant and the node routes
+them (see node.py).
 
 Choices where MAVLink leaves room:
 - NAV_TAKEOFF param7 is the altitude above home (NaN: MIS_TKOFF_ALT); in a
@@ -19,6 +22,7 @@ Choices where MAVLink leaves room:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,7 +32,7 @@ from firmware_py.mavlink.command import Command, CommandDenied
 from firmware_py.mavlink.dialect import aftc
 
 if TYPE_CHECKING:
-    from firmware_py.node import AutopilotNode
+    from firmware_py.vehicle import Vehicle
 
 FORCE = 21196
 ACCEPTED = aftc.MAV_RESULT_ACCEPTED
@@ -50,16 +54,41 @@ def _latlon(cmd: Command) -> tuple[float, float]:
     return lat, lon
 
 
-def register(node: "AutopilotNode") -> None:
-    v = node.vehicle
-    d = node.commands
+class Commander:
+    """The vehicle's commands: one method per MAV_CMD, each returning MAV_RESULT_ACCEPTED or
+    raising CommandDenied with the vehicle's reason."""
 
-    def arm_disarm(cmd: Command) -> int:
+    def __init__(self, vehicle: Vehicle, set_current: Callable[[int], None]) -> None:
+        self.vehicle = vehicle
+        self.set_current = set_current          # the mission protocol's current item
+
+    def handlers(self) -> dict[int, Callable[[Command], int]]:
+        """MAV_CMD id -> handler, for CommandDispatcher.register."""
+        v = self.vehicle
+        return {
+            aftc.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
+            aftc.MAV_CMD_NAV_TAKEOFF: self.takeoff,
+            aftc.MAV_CMD_NAV_LAND: lambda cmd: _check(v.set_mode("land")),
+            aftc.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda cmd: _check(v.set_mode("rtl")),
+            aftc.MAV_CMD_DO_SET_MODE: self.set_mode,
+            aftc.MAV_CMD_DO_SET_STANDARD_MODE: self.set_standard_mode,
+            aftc.MAV_CMD_MISSION_START: self.mission_start,
+            aftc.MAV_CMD_DO_REPOSITION: self.reposition,
+            aftc.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
+            aftc.MAV_CMD_NAV_LOITER_UNLIM: lambda cmd: _check(v.set_mode("hold")),
+            aftc.MAV_CMD_DO_PAUSE_CONTINUE:
+                lambda cmd: _check(v.set_mode("hold") if cmd.number(1, 0, 1) < 0.5
+                                   else v.start_mission(v.mission_seq)),
+        }
+
+    def arm_disarm(self, cmd: Command) -> int:
+        v = self.vehicle
         arm = cmd.number(1, 0, 1)
         force = cmd.params[1] == FORCE
         return _check(v.arm(force) if arm >= 0.5 else v.disarm(force))
 
-    def takeoff(cmd: Command) -> int:
+    def takeoff(self, cmd: Command) -> int:
+        v = self.vehicle
         alt = cmd.params[6]
         if math.isnan(alt):
             return _check(v.takeoff(None))
@@ -72,33 +101,34 @@ def register(node: "AutopilotNode") -> None:
             reason = v.arm()
         return _check(reason)
 
-    def set_mode(cmd: Command) -> int:
+    def set_mode(self, cmd: Command) -> int:
         base = cmd.number(1, 0, 255)
         name = modes.mode_from_set_mode(int(base), cmd.number(2, 0, 255), cmd.number(3, 0, 255))
         if name is None:
             raise CommandDenied("mode not supported")
-        return _check(_enter(name))
+        return _check(self._enter(name))
 
-    def set_standard_mode(cmd: Command) -> int:
+    def set_standard_mode(self, cmd: Command) -> int:
         name = modes.mode_from_standard(int(cmd.number(1, 0, 255)))
         if name is None:
             raise CommandDenied("standard mode not supported")
-        return _check(_enter(name))
+        return _check(self._enter(name))
 
-    def _enter(name: str) -> str | None:
+    def _enter(self, name: str) -> str | None:
         if name == "takeoff":
-            return v.takeoff(None)
-        return v.set_mode(name)
+            return self.vehicle.takeoff(None)
+        return self.vehicle.set_mode(name)
 
-    def mission_start(cmd: Command) -> int:
+    def mission_start(self, cmd: Command) -> int:
         first = cmd.params[0]
         first = 0 if not math.isfinite(first) or first < 0 else int(first)
-        reason = v.start_mission(first)
+        reason = self.vehicle.start_mission(first)
         if reason is None:
-            node.mission.set_current(first)
+            self.set_current(first)
         return _check(reason)
 
-    def reposition(cmd: Command) -> int:
+    def reposition(self, cmd: Command) -> int:
+        v = self.vehicle
         speed = cmd.params[0]
         lat, lon = _latlon(cmd)
         alt = cmd.params[6]
@@ -115,22 +145,9 @@ def register(node: "AutopilotNode") -> None:
             raise CommandDenied("target more than 10 km from home")
         return _check(v.reposition(target, speed if math.isfinite(speed) and speed > 0 else None))
 
-    def change_speed(cmd: Command) -> int:
+    def change_speed(self, cmd: Command) -> int:
+        v = self.vehicle
         speed = cmd.params[1]
         if speed in (-1.0, -2.0):            # "no change" / "default" per the spec
             return _check(v.change_speed(v.cfg.nav.speed_m_s) if speed == -2.0 else None)
         return _check(v.change_speed(cmd.number(2, 0.1, 20.0)))
-
-    d.register(aftc.MAV_CMD_COMPONENT_ARM_DISARM, arm_disarm)
-    d.register(aftc.MAV_CMD_NAV_TAKEOFF, takeoff)
-    d.register(aftc.MAV_CMD_NAV_LAND, lambda cmd: _check(v.set_mode("land")))
-    d.register(aftc.MAV_CMD_NAV_RETURN_TO_LAUNCH, lambda cmd: _check(v.set_mode("rtl")))
-    d.register(aftc.MAV_CMD_DO_SET_MODE, set_mode)
-    d.register(aftc.MAV_CMD_DO_SET_STANDARD_MODE, set_standard_mode)
-    d.register(aftc.MAV_CMD_MISSION_START, mission_start)
-    d.register(aftc.MAV_CMD_DO_REPOSITION, reposition)
-    d.register(aftc.MAV_CMD_DO_CHANGE_SPEED, change_speed)
-    d.register(aftc.MAV_CMD_NAV_LOITER_UNLIM, lambda cmd: _check(v.set_mode("hold")))
-    d.register(aftc.MAV_CMD_DO_PAUSE_CONTINUE,
-               lambda cmd: _check(v.set_mode("hold") if cmd.number(1, 0, 1) < 0.5
-                                  else v.start_mission(v.mission_seq)))

@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_py import commander
 from firmware_py.airframe import Airframe
+from firmware_py.commander import Commander
 from firmware_py.frames import Home
 from firmware_py.mavlink import hil, modes, telemetry
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
@@ -117,7 +117,8 @@ class AutopilotNode:
         self._last_mode, self._last_armed_sent = None, None
         self.stats = {"states": 0, "stale_states": 0, "bad_states": 0, "foreign": 0,
                       "relayed": 0, "routed_to_plant": 0}
-        commander.register(self)
+        for c, handler in Commander(self.vehicle, self.mission.set_current).handlers().items():
+            self.commands.register(c, handler)
         for c in PLANT_COMMANDS:
             self.commands.register(c, self._route_to_plant)
         d = self.commands
