@@ -25,6 +25,7 @@ from pathlib import Path
 
 from firmware_py.airframe import load_airframe
 from firmware_py.core.config import load_gains
+from firmware_py.errors import UserError
 from firmware_py.files import write_atomic
 from firmware_py.frames import Home
 from firmware_py.mavlink import ports
@@ -40,10 +41,6 @@ log = logging.getLogger("aftc.autopilot")
 BATCH_S = 0.005          # lockstep: longest a ground-station frame waits for company (wall)
 BATCH_BYTES = 1400       # fits a loopback or Ethernet MTU
 SIGNING_SAVE_S = 10.0    # wall: the signing timestamp is stored this often (spec: ≥ once a minute)
-
-
-class UserError(Exception):
-    """A bad flag or file: one line on stderr, exit 2."""
 
 
 def _addr(text: str, flag: str) -> tuple[str, int]:

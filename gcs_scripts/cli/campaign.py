@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import number, positive, positive_int
 from gcs_scripts.research.executors import add_executor_options, executor_from
 
@@ -92,7 +93,6 @@ def add_parser(sub) -> None:
 
 def run_report(args) -> int:
     from gcs_scripts.research.campaign_report import report
-    from gcs_scripts.cli.main import UserError
     try:
         path = report(Path(args.dir))
     except (OSError, ValueError) as e:
@@ -104,7 +104,6 @@ def run_report(args) -> int:
 def run(args) -> int:
     from gcs_scripts.research import campaign
     from gcs_scripts.research.campaign_report import report
-    from gcs_scripts.cli.main import UserError
 
     if not args.out:
         raise UserError("campaign: --out DIR is required")

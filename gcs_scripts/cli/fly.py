@@ -38,6 +38,7 @@ import sys
 import time
 from collections.abc import Callable
 
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import number as _number, positive as _positive, sysid as _sysid
 from gcs_scripts.cli.mission import DEFAULT_CONNECT, FILE_OPTIONS, HELIX_OPTIONS, HOME_WAIT_S, SQUARE_OPTIONS
 
@@ -89,7 +90,6 @@ class VehicleLink:
     @classmethod
     def open(cls, args, wait_s: float) -> VehicleLink:
         """Connect and wait for the vehicle's heartbeat; UserError (exit 2) if there is none."""
-        from gcs_scripts.cli.main import UserError
         from gcs_scripts.link.connection import connect
         try:
             conn = connect(args.connect, key=args.signing_key)
@@ -371,7 +371,6 @@ class _Flight:
         from firmware_py.mavlink.dialect import aftc
         from gcs_scripts.cli import mission as cmd_mission
         from gcs_scripts.link import mission_client
-        from gcs_scripts.cli.main import UserError
         link = self.link
         if label is not None:
             if items is None:
@@ -479,7 +478,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from gcs_scripts.cli import mission as cmd_mission
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.link.mission_files import MissionFileError
     deadline = time.monotonic() + args.timeout
     items, label = None, None

@@ -1,7 +1,7 @@
 """`aftc`: the project's command line. Each sub-command has --help.
 
-Errors a user can make end with one line on stderr and exit status 2, never a
-traceback.
+Errors a user can make (firmware_py.errors.UserError, raised by any sub-command) end
+with one line on stderr and exit status 2, never a traceback. Also `python -m gcs_scripts`.
 """
 from __future__ import annotations
 
@@ -10,12 +10,9 @@ import json
 import sys
 from pathlib import Path
 
+from firmware_py.errors import UserError      # also gcs_scripts.cli.main.UserError, as it was
 from firmware_py.files import write_atomic
 from gcs_scripts.cli.arg_types import number, positive
-
-
-class UserError(Exception):
-    """A mistake in what the user asked for; printed as one line."""
 
 
 def _fault(text: str):
@@ -162,7 +159,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # As `python -m gcs_scripts.cli.main` this file runs as __main__, whose UserError is not the
-    # one the sub-commands import: run the imported module's main instead.
-    from gcs_scripts.cli.main import main as _main
-    sys.exit(_main())
+    sys.exit(main())

@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import non_negative as _non_negative, number as _number
 from gcs_scripts.cli.arg_types import positive as _positive, sysid as _sysid
 
@@ -87,7 +88,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from gcs_scripts.cli.main import UserError      # here: cli imports this module
     from gcs_scripts.link.mission_files import MissionFileError
     try:
         return {"upload": _upload, "download": _download, "clear": _clear}[args.mission_command](args)
@@ -118,7 +118,6 @@ def _builtin(args, home):
 
 def _mission_source(args):
     """Check the options and read a file before any network wait: (items or None, label)."""
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.link.mission_files import read_mission
     others = {"helix": SQUARE_OPTIONS | FILE_OPTIONS, "square": HELIX_OPTIONS | FILE_OPTIONS}
     if args.mission in BUILTIN:
@@ -147,7 +146,6 @@ class _Vehicle:
     """A connection that heard the vehicle's heartbeat; closed on exit."""
 
     def __init__(self, args) -> None:
-        from gcs_scripts.cli.main import UserError
         from gcs_scripts.link.connection import connect
         from gcs_scripts.link.mission_client import wait_heartbeat
         self.args = args
@@ -184,13 +182,11 @@ class _Vehicle:
 
 
 def _fail(outcome) -> None:
-    from gcs_scripts.cli.main import UserError
     print("failed", flush=True)
     raise UserError(outcome.reason)
 
 
 def _upload(args) -> int:
-    from gcs_scripts.cli.main import UserError
     items, label = _mission_source(args)
     with _Vehicle(args) as v:
         if items is None:
@@ -209,7 +205,6 @@ def _upload(args) -> int:
 
 def _download(args) -> int:
     from firmware_py.frames import Home
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.link.mission_files import format_of, write_mission
     fmt = args.format or format_of(args.file)
     if fmt is None:

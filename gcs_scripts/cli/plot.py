@@ -16,9 +16,10 @@ import json
 import os
 from pathlib import Path
 
-# Figure name suffix -> the FlightSeries fields of which at least one must hold data.
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import sysid as _sysid
 
+# Figure name suffix -> the FlightSeries fields of which at least one must hold data.
 _NEEDS = {"controls": ("controls",), "rotors": ("rotor_speeds",),
           "fault_estimate": ("loss_est", "loss_true")}
 
@@ -37,7 +38,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _check_log(path: Path) -> None:
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.logs.tlog import is_tlog
 
     if not path.exists():
@@ -78,7 +78,6 @@ def plot_log_flight(flight, out_dir, prefix: str = "flight") -> list[Path]:
 
 def run(args) -> int:
     from firmware_py.files import write_atomic
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.logs.series import LogError, flight_summary, read_flight
     from gcs_scripts.logs.metrics import clean_json
 

@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from firmware_py.errors import UserError
 from firmware_py.files import write_atomic
 from firmware_py.mavlink import ports
 from firmware_py.realtime import usable_cpus
@@ -70,7 +71,6 @@ def _mission(name: str):
     if name == "square":
         return missions.square_mission(), None, (("MIS_STEPS", 1),)
     from gcs_scripts.link.mission_files import MissionFileError, read_items
-    from gcs_scripts.cli.main import UserError
     try:
         items = read_items(Path(name))
     except (OSError, MissionFileError) as err:
@@ -81,7 +81,6 @@ def _mission(name: str):
 
 
 def run(args) -> int:
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.sitl.run import Scenario, run_scenario
 
     if not 1 <= args.instances <= 16:

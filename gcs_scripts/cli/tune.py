@@ -15,6 +15,7 @@ import time
 from dataclasses import fields
 from pathlib import Path
 
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import count, non_negative, number, positive
 from gcs_scripts.cli.fly import ProgressBar
 from gcs_scripts.research.executors import add_executor_options, executor_from
@@ -101,7 +102,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def config_from(args):
     """TuneConfig from the options; a bad value is a UserError."""
     from gcs_scripts.research import esa
-    from gcs_scripts.cli.main import UserError
     from gcs_scripts.research.tuning import CHANNELS, PAPER_ENVIRONMENTS, StepSettings, TuneConfig
     from firmware_py.core.config import load_gains
     try:
@@ -135,7 +135,6 @@ class TuneProgress(ProgressBar):
 
 def run(args) -> int:
     from gcs_scripts.research import tuning
-    from gcs_scripts.cli.main import UserError
     out = Path(args.out)
     if out.suffix != ".json":
         raise UserError(f"--out must end in .json (load_gains reads FILE.json): {out}")

@@ -9,6 +9,7 @@ import contextlib
 import multiprocessing
 import os
 
+from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import positive_int
 
 
@@ -46,7 +47,6 @@ def add_executor_options(p: argparse.ArgumentParser, local_default: str) -> None
 @contextlib.contextmanager
 def executor_from(args, *, local_by_default: bool, preload: tuple[str, ...] = ()):
     """The executor the options ask for (None: fly in this process); a bad choice is a UserError."""
-    from gcs_scripts.cli.main import UserError
     if args.workers is not None and args.cluster:
         raise UserError("--workers is for local processes; a --cluster has its own workers")
     if args.cluster:

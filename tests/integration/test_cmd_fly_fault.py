@@ -29,7 +29,7 @@ from sitl import ROOT, free_ports, sitl
 # What gcs_scripts.cli.main.main does, for these two sub-commands only (cli.py wires them later).
 RUNNER = """
 import argparse, sys
-from gcs_scripts import cmd_fault, cmd_fly
+from gcs_scripts.cli import fault as cmd_fault, fly as cmd_fly
 from gcs_scripts.cli.main import UserError
 ap = argparse.ArgumentParser(prog="aftc")
 sub = ap.add_subparsers(dest="command", required=True)

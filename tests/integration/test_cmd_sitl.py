@@ -51,9 +51,7 @@ UNFLYABLE_INSTANCE = 70
 RT_INSTANCE = 71
 
 
-# What the `aftc` console script runs. (Not `python -m gcs_scripts.cli.main`: run as __main__, that
-# module's UserError is another class than the one the sub-commands raise, so their errors
-# would end in a traceback.)
+# What the `aftc` console script runs (as `python -m gcs_scripts` does).
 AFTC = [sys.executable, "-c", "import sys; from gcs_scripts.cli.main import main; sys.exit(main())"]
 
 
