@@ -1,9 +1,14 @@
 """`aftc-autopilot`: the asyncio shell of the autopilot. It only moves bytes and time.
 
-Three UDP endpoints (GCS, API, HIL), one TaskGroup: a service task sleeping until
-the node's next deadline, and in real time a control loop scheduled on
-start + n * period that counts overruns and never bursts to catch up. In lockstep
-there is no loop: each plant state is answered inside the datagram callback.
+`Shell` reads the flags and the data directory (parameters, signing key and timestamp)
+and starts the node; `NodeProtocol` runs it on three UDP endpoints (GCS, API, HIL), in
+the manner of aioquic's asyncio protocol around its sans-I/O connection: the endpoints'
+datagram callbacks feed the node, `flush` sends what it answers (ground-station frames
+batched), and each task is a method, all in one TaskGroup: `service` sleeps until the
+node's next deadline, `keep_signing_timestamp` stores the signing timestamp, and in real
+time `control` runs the control loop scheduled on start + n * period, counting overruns,
+never bursting to catch up. In lockstep there is no loop: each plant state is answered
+inside the datagram callback (`hil_received`).
 SIGINT / SIGTERM stop everything, the parameter file already being up to date
 (written atomically on every change). While signing, the links' signing timestamp is
 stored every SIGNING_SAVE_S and at exit, and a restart starts from the larger of it
@@ -110,16 +115,190 @@ def _data_dir(args) -> Path:
     return Path(base) / "aftc-sitl" / f"instance-{args.instance}"
 
 
-class _Datagrams(asyncio.DatagramProtocol):
-    def __init__(self, handler):
-        self.handler = handler
+class _Stop(Exception):
+    """SIGINT or SIGTERM: raised inside the TaskGroup to end every task."""
+
+
+class _GcsEndpoint(asyncio.DatagramProtocol):
+    """A ground-station socket (the GCS or the API link): its datagrams to the node."""
+
+    def __init__(self, protocol: NodeProtocol, link: Link):
+        self.protocol, self.link = protocol, link
         self.errors = 0
 
     def datagram_received(self, data, addr):
-        self.handler(data, addr)
+        self.protocol.gcs_received(self.link, data, addr)
 
     def error_received(self, exc):       # e.g. ICMP port unreachable: nobody on 14550 yet
         self.errors += 1
+
+
+class _HilEndpoint(asyncio.DatagramProtocol):
+    """The plant's socket: its datagrams to the node."""
+
+    def __init__(self, protocol: NodeProtocol):
+        self.protocol = protocol
+        self.errors = 0
+
+    def datagram_received(self, data, addr):
+        self.protocol.hil_received(data, addr)
+
+    def error_received(self, exc):
+        self.errors += 1
+
+
+class NodeProtocol:
+    """The node on its sockets, as aioquic's QuicConnectionProtocol is a sans-I/O connection
+    on its transport: datagrams in (`gcs_received`, `hil_received`, called by the endpoints),
+    the node's datagrams out (`flush`), and one coroutine per task (`service`, `control`,
+    `keep_signing_timestamp`), which `serve` runs in one TaskGroup until SIGINT / SIGTERM."""
+
+    def __init__(self, node: AutopilotNode, loop: asyncio.AbstractEventLoop, *, lockstep: bool,
+                 speedup: float, poll_clock: bool, hil_poll_s: float, save_stamp):
+        self.node, self.loop = node, loop
+        self.lockstep, self.speedup = lockstep, speedup
+        self.poll_clock, self.hil_poll_s = poll_clock, hil_poll_s
+        self.save_stamp = save_stamp                # (links) -> None: stores the signing timestamp
+        self.transports: dict[str, asyncio.DatagramTransport] = {}
+        self.hil_sock = None                        # the HIL socket itself: sent on and polled directly
+        # Ground-station frames are packed several to a datagram (as PX4 does; MAVLink
+        # parsers take any number of frames per datagram). In lockstep they wait up to
+        # BATCH_S of wall time: one datagram instead of one per frame spares a wake-up of
+        # the ground station per frame, a large part of a lockstep period's cost.
+        self.batches: dict = {}
+        self.batch_age = loop.time()
+        self.overruns = 0
+        self.periods = 0
+        self.hil_busy_s = 0.0           # time spent answering the plant (for the benchmark)
+        self.lateness: list[float] = []
+
+    # ---- sockets -----------------------------------------------------------------------------
+    async def open(self, binds: list[tuple[Link, tuple[str, int]]]) -> None:
+        """A socket bound for each link; UserError, every socket closed, if one cannot be."""
+        try:
+            for link, bind in binds:
+                sock = bound_socket(bind)
+                if link is self.node.hil:
+                    self.hil_sock = sock
+                    endpoint = _HilEndpoint(self)
+                else:
+                    endpoint = _GcsEndpoint(self, link)
+                tr, _ = await self.loop.create_datagram_endpoint(lambda e=endpoint: e, sock=sock)
+                self.transports[link.name] = tr
+        except OSError as err:
+            self.close()
+            raise UserError(f"cannot bind {bind[0]}:{bind[1]}: {err.strerror}") from None
+
+    def close(self) -> None:
+        for tr in self.transports.values():
+            tr.close()
+
+    # ---- datagrams in ------------------------------------------------------------------------
+    def gcs_received(self, link: Link, data: bytes, addr) -> None:
+        self.node.receive_gcs(link, data, addr, self.loop.time())
+        self.flush()
+
+    def hil_received(self, data: bytes, addr) -> None:
+        """A plant state, answered in this callback; in lockstep the socket is then polled for
+        a few hundred µs for the next one (firmware_py/mavlink/udp.py)."""
+        self._answer_plant(data, addr)
+        if self.lockstep:
+            spin_receive(self.hil_sock, self._answer_plant, spin_s=self.hil_poll_s)
+
+    def _answer_plant(self, data: bytes, addr) -> None:
+        t0 = time.perf_counter()
+        node = self.node
+        node.receive_hil(data, addr, self.loop.time())
+        for link, frame, dest in node.answer_to_send():   # the plant steps meanwhile
+            self._send(link, frame, dest)
+        self.flush()
+        self.hil_busy_s += time.perf_counter() - t0
+
+    # ---- datagrams out -----------------------------------------------------------------------
+    def _send(self, link: Link, data: bytes, dest) -> None:
+        try:
+            if link is self.node.hil:
+                self.hil_sock.sendto(data, dest)
+            else:
+                self.transports[link.name].sendto(data, dest)
+            link.stats.sent += 1
+        except OSError:
+            link.stats.send_errors += 1
+
+    def flush(self, force: bool = False) -> None:
+        """The node's datagrams: the plant's at once, the ground stations' into batches of at
+        most BATCH_BYTES, sent now (real time, or force) or once BATCH_S old (lockstep)."""
+        batches = self.batches
+        for link, frame, dest in self.node.datagrams_to_send():
+            if link is self.node.hil:
+                self._send(link, frame, dest)
+                continue
+            key = (link, dest)
+            buf = batches.get(key)
+            if buf is not None and len(buf) + len(frame) > BATCH_BYTES:
+                self._send(link, bytes(buf), dest)
+                buf = None
+            if buf is None:
+                batches[key] = bytearray(frame)
+            else:
+                buf += frame
+        now = self.loop.time()
+        if batches and (force or not self.lockstep or now - self.batch_age >= BATCH_S):
+            for (link, dest), buf in batches.items():
+                self._send(link, bytes(buf), dest)
+            batches.clear()
+            self.batch_age = now
+
+    # ---- tasks -------------------------------------------------------------------------------
+    async def service(self) -> None:
+        """The node's timers (protocols, failsafes, streams), at its next deadline."""
+        loop, node = self.loop, self.node
+        while True:
+            await asyncio.sleep(max(0.0, node.get_timer(loop.time()) - loop.time()))
+            node.service(loop.time())
+            self.flush(force=True)
+
+    async def keep_signing_timestamp(self) -> None:
+        while True:
+            await asyncio.sleep(SIGNING_SAVE_S)
+            self.save_stamp(self.node.links)
+
+    async def control(self) -> None:
+        """Real time: a control period at start + n * period; missed ones counted, never burst."""
+        ticker = Ticker(self.node.dt / self.speedup, self.loop.time(), use_timerfd=not self.poll_clock)
+        log.info("control loop at %.0f Hz on a %s ticker", 1 / ticker.period, ticker.kind)
+        try:
+            while True:
+                late, due = await ticker.wait()
+                self.overruns += due - 1          # missed whole periods: skipped, never burst
+                self.periods += 1
+                if len(self.lateness) < 1_000_000:
+                    self.lateness.append(late)
+                self.node.tick(self.loop.time())
+                self.flush()
+        finally:
+            ticker.close()
+
+    async def serve(self) -> None:
+        """The tasks in one TaskGroup until SIGINT or SIGTERM, then the sockets closed and the
+        signing timestamp stored. Only the stop is caught: a task's error and a cancellation
+        propagate."""
+        stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.loop.add_signal_handler(sig, stop.set)
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self.service())
+                tg.create_task(self.keep_signing_timestamp())
+                if not self.lockstep:
+                    tg.create_task(self.control())
+                await stop.wait()
+                raise _Stop
+        except* _Stop:
+            pass
+        finally:
+            self.close()
+            self.save_stamp(self.node.links)
 
 
 class Shell:
@@ -172,10 +351,8 @@ class Shell:
             except ValueError:
                 log.warning("%s: not a hex key, ignored", self.key_path)
         self.key = key
-        self.overruns = 0
-        self.periods = 0
-        self.hil_busy_s = 0.0           # time spent answering the plant (for the benchmark)
-        self.lateness: list[float] = []
+        self.node: AutopilotNode | None = None
+        self.protocol: NodeProtocol | None = None
 
     def _save_params(self) -> None:
         try:
@@ -214,6 +391,19 @@ class Shell:
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         self.data_dir.mkdir(parents=True, exist_ok=True)
+        node = self._start_node(loop)
+        protocol = NodeProtocol(node, loop, lockstep=self.lockstep, speedup=self.speedup,
+                                poll_clock=self.args.poll_clock, hil_poll_s=self.args.hil_poll_us * 1e-6,
+                                save_stamp=self._save_stamp)
+        self.node, self.protocol = node, protocol
+        binds = [(link, bind) for link, bind in zip(node.links, (self.gcs_bind, self.api_bind))]
+        await protocol.open(binds + [(node.hil, self.hil_bind)])
+        log.info("sysid %d: GCS %s:%d, HIL %s:%d, %s", self.sysid, *self.gcs_bind, *self.hil_bind,
+                 "lockstep" if self.lockstep else f"real time x{self.speedup:g}")
+        await protocol.serve()
+
+    def _start_node(self, loop: asyncio.AbstractEventLoop) -> AutopilotNode:
+        """The node on its links, signing from the stored timestamp, its kernels loaded."""
         gcs = Link("gcs", self.sysid, COMPID, 0, self.gcs_peer)
         links = [gcs]
         if self.api_peer is not None:
@@ -229,142 +419,18 @@ class Shell:
         apply_realtime_options(self.args, "aftc-autopilot")
         node.on_params_changed = self._save_params
         node.on_signing_key = self._save_key
-        self.node = node
-        transports = {}
-
-        # Ground-station frames are packed several to a datagram (as PX4 does; MAVLink
-        # parsers take any number of frames per datagram). In lockstep they wait up to
-        # BATCH_S of wall time: one datagram instead of one per frame spares a wake-up of
-        # the ground station per frame, a large part of a lockstep period's cost.
-        batches: dict = {}
-        batch_age = [loop.time()]
-
-        def send(link, data, dest):
-            try:
-                if link is hil:
-                    hil_sock.sendto(data, dest)
-                else:
-                    transports[link.name].sendto(data, dest)
-                link.stats.sent += 1
-            except OSError:
-                link.stats.send_errors += 1
-
-        def flush(force: bool = False):
-            for link, frame, dest in node.datagrams_to_send():
-                if link is hil:
-                    send(link, frame, dest)
-                    continue
-                key = (link, dest)
-                buf = batches.get(key)
-                if buf is not None and len(buf) + len(frame) > BATCH_BYTES:
-                    send(link, bytes(buf), dest)
-                    buf = None
-                if buf is None:
-                    batches[key] = bytearray(frame)
-                else:
-                    buf += frame
-            now = loop.time()
-            if batches and (force or not self.lockstep or now - batch_age[0] >= BATCH_S):
-                for (link, dest), buf in batches.items():
-                    send(link, bytes(buf), dest)
-                batches.clear()
-                batch_age[0] = now
-
-        def on_gcs(link):
-            def handler(data, addr):
-                node.receive_gcs(link, data, addr, loop.time())
-                flush()
-            return handler
-
-        def handle_hil(data, addr):
-            t0 = time.perf_counter()
-            node.receive_hil(data, addr, loop.time())
-            for link, frame, dest in node.answer_to_send():   # the plant steps meanwhile
-                send(link, frame, dest)
-            flush()
-            self.hil_busy_s += time.perf_counter() - t0
-
-        def on_hil(data, addr):
-            handle_hil(data, addr)
-            if self.lockstep:
-                spin_receive(hil_sock, handle_hil, spin_s=self.args.hil_poll_us * 1e-6)
-
-        try:
-            binds = [(gcs, self.gcs_bind, on_gcs(gcs))]
-            if len(links) > 1:
-                binds.append((links[1], self.api_bind, on_gcs(links[1])))
-            binds.append((hil, self.hil_bind, on_hil))
-            for link, bind, handler in binds:
-                sock = bound_socket(bind)
-                if link is hil:
-                    hil_sock = sock
-                tr, _ = await loop.create_datagram_endpoint(lambda h=handler: _Datagrams(h), sock=sock)
-                transports[link.name] = tr
-        except OSError as err:
-            for tr in transports.values():
-                tr.close()
-            raise UserError(f"cannot bind {bind[0]}:{bind[1]}: {err.strerror}") from None
-        log.info("sysid %d: GCS %s:%d, HIL %s:%d, %s", self.sysid, *self.gcs_bind, *self.hil_bind,
-                 "lockstep" if self.lockstep else f"real time x{self.speedup:g}")
-
-        stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-
-        async def service():
-            while True:
-                await asyncio.sleep(max(0.0, node.get_timer(loop.time()) - loop.time()))
-                node.service(loop.time())
-                flush(force=True)
-
-        async def keep_signing_timestamp():
-            while True:
-                await asyncio.sleep(SIGNING_SAVE_S)
-                self._save_stamp(links)
-
-        async def control():
-            ticker = Ticker(node.dt / self.speedup, loop.time(), use_timerfd=not self.args.poll_clock)
-            log.info("control loop at %.0f Hz on a %s ticker", 1 / ticker.period, ticker.kind)
-            try:
-                while True:
-                    late, due = await ticker.wait()
-                    self.overruns += due - 1          # missed whole periods: skipped, never burst
-                    self.periods += 1
-                    if len(self.lateness) < 1_000_000:
-                        self.lateness.append(late)
-                    node.tick(loop.time())
-                    flush()
-            finally:
-                ticker.close()
-
-        class _Stop(Exception):
-            pass
-
-        try:
-            async with asyncio.TaskGroup() as tg:
-                tg.create_task(service())
-                tg.create_task(keep_signing_timestamp())
-                if not self.lockstep:
-                    tg.create_task(control())
-                await stop.wait()
-                raise _Stop
-        except* _Stop:
-            pass
-        finally:
-            for tr in transports.values():
-                tr.close()
-            self._save_stamp(links)
+        return node
 
     def summary(self) -> str:
-        node = getattr(self, "node", None)
+        node, p = self.node, self.protocol
         if node is None:
             return "aftc-autopilot: not started"
         parts = [f"periods {node.ticks}", f"states {node.stats['states']}",
-                 f"cpu {time.process_time():.2f} s", f"hil busy {self.hil_busy_s:.2f} s"]
-        if not self.lockstep and self.lateness:
-            late = sorted(self.lateness)
+                 f"cpu {time.process_time():.2f} s", f"hil busy {p.hil_busy_s:.2f} s"]
+        if not self.lockstep and p.lateness:
+            late = sorted(p.lateness)
             pct = lambda q: 1e3 * late[int(q * (len(late) - 1))]
-            parts.append(f"overruns {self.overruns} of {self.periods + self.overruns} periods, lateness "
+            parts.append(f"overruns {p.overruns} of {p.periods + p.overruns} periods, lateness "
                          f"p50 {pct(0.5):.3f} p99 {pct(0.99):.3f} max {1e3 * late[-1]:.3f} ms")
         for link in node.links + [node.hil]:
             s = link.stats
