@@ -310,40 +310,85 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
     for need in ("LOCAL_POSITION_NED", "ATTITUDE"):
         if not st.get(need):
             raise LogError(f"no {need} from system {sysid} in the log")
+    arrays, truth_mapped = _arrays(st)
+    t = _time_base(arrays, sysid)
+    sources: dict[str, str] = {"pos": "LOCAL_POSITION_NED", "att": "ATTITUDE"}
+    pos, pos_ref = _positions(t, arrays, sources)
+    att, att_ref, controls, rotor_cmd = _attitudes_and_controls(t, arrays, sources)
+    truth = _truth(t, arrays, sources)
+    rotor = _rotor_speeds(t, arrays, rotor_cmd, truth.rotor_true, w_max, sources)
+    est = _fault_estimate(t, arrays, texts, sources)
+    completed, end_reason = True, "log ends"
+    if truth.crashed_at is not None:
+        completed, end_reason = False, f"crashed at {truth.crashed_at:.2f} s"
+    elif emergency_at is not None:
+        completed, end_reason = False, "emergency" + ("" if math.isnan(emergency_at)
+                                                      else f" at {emergency_at:.2f} s")
+    faults = truth.faults
+    onsets = [(t0, motor, loss) for t0, motor, loss, _ in faults]
+    label = f"system {sysid}, {os.path.basename(os.fspath(path))}"
+    if faults:
+        label += ", faults: " + ", ".join(f"{m}:{loss:.2f}@{t0:.2f}"
+                                          + ("" if kind == "loe" else f":{kind}")
+                                          for t0, m, loss, kind in faults)
+    series = FlightSeries(t=t, pos=pos, pos_ref=pos_ref, att=att, att_ref=att_ref,
+                          controls=controls, rotor_speeds=rotor, loss_est=est.loss_est,
+                          loss_true=truth.loss_true, fault_onsets=onsets, label=label)
+    return LogFlight(series=series, sysid=sysid, sources=sources, rotor_cmd=rotor_cmd,
+                     rotor_true=truth.rotor_true, detected_at=est.detected_at,
+                     isolated_motor=est.isolated_motor, isolated_mask=est.isolated_mask,
+                     final_loss=est.final_loss, faults=faults, completed=completed,
+                     end_reason=end_reason, sim_time_s=float(t[-1] - t[0]),
+                     plant_clock_mapped=truth_mapped, wall_time_s=_wall_span(st["LOCAL_POSITION_NED"], t),
+                     texts=texts, counts=dict(counts))
 
-    lpn = st["LOCAL_POSITION_NED"].array()
-    att_a = st["ATTITUDE"].array()
+
+def _arrays(st: dict) -> tuple[dict, bool]:
+    """Each stream as an array, the truth's times on the vehicle's clock; and whether they
+    had to be mapped (real time)."""
     arrays = {k: v.array() for k, v in st.items() if v}
-    truth_mapped = False
     if "AFTC_PLANT_TRUTH" in arrays:
         mapped = _plant_times_on_vehicle_clock(st["LOCAL_POSITION_NED"], st["AFTC_PLANT_TRUTH"])
         if mapped is not None:
             truth = st["AFTC_PLANT_TRUTH"]
             truth.rows = [(tm, *r[1:]) for tm, r in zip(mapped, truth.rows)]
             arrays["AFTC_PLANT_TRUTH"] = truth.array()
-            truth_mapped = True
-    # The time base: position samples inside every used stream's span.
+            return arrays, True
+    return arrays, False
+
+
+def _time_base(arrays: dict, sysid: int) -> np.ndarray:
+    """The position samples inside every used stream's span."""
+    lpn = arrays["LOCAL_POSITION_NED"]
     spans = [arrays[k][[0, -1], 0] for k in arrays if not k.startswith("FLOSS")
              and k != "SERVO_OUTPUT_RAW"]
     lo, hi = max(s[0] for s in spans), min(s[1] for s in spans)
     t = lpn[(lpn[:, 0] >= lo) & (lpn[:, 0] <= hi), 0]
     if t.size == 0:
         raise LogError(f"system {sysid}: its streams share no time span")
-    n = t.size
-    nan3, nan4 = np.full((n, 3), np.nan), np.full((n, 4), np.nan)
-    sources: dict[str, str] = {"pos": "LOCAL_POSITION_NED", "att": "ATTITUDE"}
+    return t
 
+
+def _positions(t: np.ndarray, arrays: dict, sources: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Position and reference position (NaN if not logged), paper frame, on t."""
+    lpn = arrays["LOCAL_POSITION_NED"]
     pos = _interp(t, lpn[:, 0], _paper_positions(lpn[:, 1:]))
-    att_p = _paper_euler(att_a[:, 1], att_a[:, 2], att_a[:, 3])
-    pos_ref = nan3
+    pos_ref = np.full((t.size, 3), np.nan)
     if "POSITION_TARGET_LOCAL_NED" in arrays:
         a = arrays["POSITION_TARGET_LOCAL_NED"]
         pos_ref = _interp(t, a[:, 0], _paper_positions(a[:, 1:]))
         sources["pos_ref"] = "POSITION_TARGET_LOCAL_NED"
+    return pos, pos_ref
 
-    att_ref = nan3
-    controls = nan4
-    rotor_cmd = rotor_true = None
+
+def _attitudes_and_controls(t: np.ndarray, arrays: dict, sources: dict):
+    """(attitude, desired attitude, controls, commanded rotor speeds or None) on t."""
+    n = t.size
+    att_a = arrays["ATTITUDE"]
+    att_p = _paper_euler(att_a[:, 1], att_a[:, 2], att_a[:, 3])
+    att_ref = np.full((n, 3), np.nan)
+    controls = np.full((n, 4), np.nan)
+    rotor_cmd = None
     if "AFTC_CONTROL" in arrays:
         a = arrays["AFTC_CONTROL"]
         controls = _interp(t, a[:, 0], a[:, 1:5])
@@ -362,19 +407,32 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
         att_p[:, 2] += 2 * np.pi * np.round((att_ref[k0, 2] - np.interp(t[k0], att_a[:, 0], att_p[:, 2]))
                                             / (2 * np.pi))
     att = _interp(t, att_a[:, 0], att_p)
+    return att, att_ref, controls, rotor_cmd
 
-    loss_true, faults = None, []
-    crashed_at = None
-    if "AFTC_PLANT_TRUTH" in arrays:
-        a = arrays["AFTC_PLANT_TRUTH"]
-        eff, w_true, ftype, stuck, status = a[:, 1:5], a[:, 5:9], a[:, 9:13], a[:, 13], a[:, 14]
-        loss_true = 1.0 - _hold(t, a[:, 0], eff)
-        rotor_true = _interp(t, a[:, 0], w_true)
-        faults = _onsets(a[:, 0], eff, ftype, stuck.astype(int))
-        crashed = np.nonzero(status == _PLANT_CRASHED)[0]
-        crashed_at = float(a[crashed[0], 0]) if crashed.size else None
-        sources.update(loss_true="AFTC_PLANT_TRUTH", fault_onsets="AFTC_PLANT_TRUTH")
 
+@dataclass(frozen=True)
+class _Truth:
+    """What the plant's truth tells (all None / empty without AFTC_PLANT_TRUTH)."""
+    loss_true: np.ndarray | None = None     # (T, 4) 1 - effectiveness, held
+    rotor_true: np.ndarray | None = None    # (T, 4) rad/s
+    faults: list = field(default_factory=list)
+    crashed_at: float | None = None
+
+
+def _truth(t: np.ndarray, arrays: dict, sources: dict) -> _Truth:
+    if "AFTC_PLANT_TRUTH" not in arrays:
+        return _Truth()
+    a = arrays["AFTC_PLANT_TRUTH"]
+    eff, w_true, ftype, stuck, status = a[:, 1:5], a[:, 5:9], a[:, 9:13], a[:, 13], a[:, 14]
+    crashed = np.nonzero(status == _PLANT_CRASHED)[0]
+    sources.update(loss_true="AFTC_PLANT_TRUTH", fault_onsets="AFTC_PLANT_TRUTH")
+    return _Truth(loss_true=1.0 - _hold(t, a[:, 0], eff), rotor_true=_interp(t, a[:, 0], w_true),
+                  faults=_onsets(a[:, 0], eff, ftype, stuck.astype(int)),
+                  crashed_at=float(a[crashed[0], 0]) if crashed.size else None)
+
+
+def _rotor_speeds(t, arrays: dict, rotor_cmd, rotor_true, w_max: float | None, sources: dict) -> np.ndarray:
+    """The best rotor-speed source on t: the truth, the commands, the servo outputs, or NaN."""
     if rotor_true is not None:
         rotor, sources["rotor_speeds"] = rotor_true, "AFTC_PLANT_TRUTH"
     elif rotor_cmd is not None:
@@ -387,14 +445,26 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
         w = np.clip((a[:, 1:5] - 1000.0) / 1000.0, 0.0, 1.0) * w_max   # 900 (disarmed) -> 0
         rotor, sources["rotor_speeds"] = _hold(t, a[:, 0], w), "SERVO_OUTPUT_RAW"
     else:
-        rotor = nan4
+        rotor = np.full((t.size, 4), np.nan)
+    return rotor
 
-    detected_at, isolated_motor, isolated_mask = None, None, 0
-    final_loss = [math.nan] * 4
-    loss_est = nan4
+
+@dataclass(frozen=True)
+class _Estimate:
+    """What the autopilot estimated and reported of the fault."""
+    loss_est: np.ndarray                    # (T, 4), NaN if unknown
+    final_loss: list                        # last estimate per motor (NaN if unknown)
+    detected_at: float | None = None
+    isolated_motor: int | None = None
+    isolated_mask: int = 0
+
+
+def _fault_estimate(t: np.ndarray, arrays: dict, texts: list, sources: dict) -> _Estimate:
+    """From AFTC_FAULT_STATUS, else NAMED_VALUE_FLOAT FLOSS1..4 and the detection STATUSTEXT."""
+    n = t.size
     if "AFTC_FAULT_STATUS" in arrays:
         a = arrays["AFTC_FAULT_STATUS"]
-        loss_est = _interp(t, a[:, 0], a[:, 1:5])
+        detected_at, isolated_motor = None, None
         det = np.nonzero(a[:, 6] > 0)[0]
         if det.size:
             dt_field = a[det[0], 5]
@@ -405,50 +475,29 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
             iso = [j for j in range(4) if isolated_mask >> j & 1]
             isolated_motor = 1 + max(iso, key=lambda j: final_loss[j])
         sources.update(loss_est="AFTC_FAULT_STATUS", detection="AFTC_FAULT_STATUS")
-    else:
-        floss = [arrays.get(f"FLOSS{i}") for i in range(1, 5)]
-        if any(v is not None for v in floss):
-            loss_est = np.column_stack([_hold(t, v[:, 0], v[:, 1])[:, 0] if v is not None
-                                        else np.full(n, np.nan) for v in floss])
-            final_loss = [_f32(v[-1, 1]) if v is not None else math.nan for v in floss]
-            sources["loss_est"] = "NAMED_VALUE_FLOAT"
-        for tt, _, text in texts:
-            m = _DETECTED_TEXT.search(text)
-            if m:
-                detected_at = None if math.isnan(tt) else tt
-                isolated_motor = int(m[1])
-                isolated_mask = 1 << (isolated_motor - 1)
-                sources["detection"] = "STATUSTEXT"
-                break
+        return _Estimate(_interp(t, a[:, 0], a[:, 1:5]), final_loss, detected_at, isolated_motor, isolated_mask)
+    loss_est, final_loss = np.full((n, 4), np.nan), [math.nan] * 4
+    floss = [arrays.get(f"FLOSS{i}") for i in range(1, 5)]
+    if any(v is not None for v in floss):
+        loss_est = np.column_stack([_hold(t, v[:, 0], v[:, 1])[:, 0] if v is not None
+                                    else np.full(n, np.nan) for v in floss])
+        final_loss = [_f32(v[-1, 1]) if v is not None else math.nan for v in floss]
+        sources["loss_est"] = "NAMED_VALUE_FLOAT"
+    for tt, _, text in texts:
+        m = _DETECTED_TEXT.search(text)
+        if m:
+            motor = int(m[1])
+            sources["detection"] = "STATUSTEXT"
+            return _Estimate(loss_est, final_loss, None if math.isnan(tt) else tt, motor, 1 << (motor - 1))
+    return _Estimate(loss_est, final_loss)
 
-    completed, end_reason = True, "log ends"
-    if crashed_at is not None:
-        completed, end_reason = False, f"crashed at {crashed_at:.2f} s"
-    elif emergency_at is not None:
-        completed, end_reason = False, "emergency" + ("" if math.isnan(emergency_at)
-                                                      else f" at {emergency_at:.2f} s")
-    # The wall time the log took over the series' LOCAL_POSITION_NED messages.
-    lw = np.array(st["LOCAL_POSITION_NED"].wall)
-    lt = np.array([r[0] for r in st["LOCAL_POSITION_NED"].rows])
+
+def _wall_span(lpn: _Stream, t: np.ndarray) -> float:
+    """The wall time the log took over the series' LOCAL_POSITION_NED messages."""
+    lw = np.array(lpn.wall)
+    lt = np.array([r[0] for r in lpn.rows])
     sel = (lt >= t[0]) & (lt <= t[-1])
-    wall = float(lw[sel].max() - lw[sel].min()) if sel.any() else 0.0
-
-    onsets = [(t0, motor, loss) for t0, motor, loss, _ in faults]
-    label = f"system {sysid}, {os.path.basename(os.fspath(path))}"
-    if faults:
-        label += ", faults: " + ", ".join(f"{m}:{loss:.2f}@{t0:.2f}"
-                                          + ("" if kind == "loe" else f":{kind}")
-                                          for t0, m, loss, kind in faults)
-    series = FlightSeries(t=t, pos=pos, pos_ref=pos_ref, att=att, att_ref=att_ref,
-                          controls=controls, rotor_speeds=rotor, loss_est=loss_est,
-                          loss_true=loss_true, fault_onsets=onsets, label=label)
-    return LogFlight(series=series, sysid=sysid, sources=sources, rotor_cmd=rotor_cmd,
-                     rotor_true=rotor_true, detected_at=detected_at, isolated_motor=isolated_motor,
-                     isolated_mask=isolated_mask, final_loss=final_loss, faults=faults,
-                     completed=completed, end_reason=end_reason,
-                     sim_time_s=float(t[-1] - t[0]), plant_clock_mapped=truth_mapped,
-                     wall_time_s=wall, texts=texts,
-                     counts=dict(counts))
+    return float(lw[sel].max() - lw[sel].min()) if sel.any() else 0.0
 
 
 _KIND = {0: "loe", 1: "off", 2: "stuck"}
