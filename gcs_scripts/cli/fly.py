@@ -90,19 +90,17 @@ class VehicleLink:
     @classmethod
     def open(cls, args, wait_s: float) -> VehicleLink:
         """Connect and wait for the vehicle's heartbeat; UserError (exit 2) if there is none."""
-        from gcs_scripts.link.connection import connect
-        try:
-            conn = connect(args.connect, key=args.signing_key)
-        except (OSError, ValueError) as e:
-            raise UserError(f"cannot open {args.connect}: {e}") from None
-        link = cls(conn, args.sysid)
+        from gcs_scripts.link.connection import connect_to_vehicle
+        return connect_to_vehicle(args.connect, args.signing_key, args.sysid, wait_s, heard=cls._heard)
+
+    @classmethod
+    def _heard(cls, conn, sysid: int, wait_s: float) -> VehicleLink | None:
+        """The link once it has the vehicle's heartbeat (polled as always), None after wait_s."""
+        link = cls(conn, sysid)
         deadline = time.monotonic() + wait_s
         while link.heartbeat is None and (left := deadline - time.monotonic()) > 0:
             link.poll(min(left, 0.25))
-        if link.heartbeat is None:
-            conn.close()
-            raise UserError(f"no vehicle (sysid {args.sysid}) heard on {args.connect} within {wait_s:g} s")
-        return link
+        return link if link.heartbeat is not None else None
 
     def close(self) -> None:
         self.conn.close()

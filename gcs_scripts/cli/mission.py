@@ -146,17 +146,9 @@ class _Vehicle:
     """A connection that heard the vehicle's heartbeat; closed on exit."""
 
     def __init__(self, args) -> None:
-        from gcs_scripts.link.connection import connect
-        from gcs_scripts.link.mission_client import wait_heartbeat
+        from gcs_scripts.link.connection import connect_to_vehicle
         self.args = args
-        try:
-            self.conn = connect(args.connect, key=args.signing_key)
-        except (OSError, ValueError) as e:
-            raise UserError(f"cannot open {args.connect}: {e}") from None
-        if wait_heartbeat(self.conn, args.sysid, args.timeout) is None:
-            self.conn.close()
-            raise UserError(f"no vehicle (sysid {args.sysid}) heard on {args.connect} "
-                            f"within {args.timeout:g} s")
+        self.conn = connect_to_vehicle(args.connect, args.signing_key, args.sysid, args.timeout)
 
     def __enter__(self):
         return self

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pymavlink import mavutil
 
+from firmware_py.errors import UserError
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.link import enforce_signing_rules, signing_key
 
@@ -41,6 +42,28 @@ class StatusTextChunks:
             msg.text = ""
         if len(self._parts) > 32:                       # a lost last chunk must not pile up
             self._parts.pop(next(iter(self._parts)))
+
+
+def connect_to_vehicle(address: str, key: str | None, sysid: int, wait_s: float, heard=None):
+    """Connect to `address` and wait up to wait_s s for the HEARTBEAT of vehicle `sysid`.
+
+    UserError (one line, exit 2) if the address cannot be opened or the vehicle is not heard
+    (the connection then closed). `heard(conn, sysid, wait_s)` does the waiting and returns
+    what the caller keeps, or None if the vehicle was not heard; by default
+    mission_client.wait_heartbeat waits and the connection is returned."""
+    try:
+        conn = connect(address, key=key)
+    except (OSError, ValueError) as e:
+        raise UserError(f"cannot open {address}: {e}") from None
+    if heard is None:
+        from gcs_scripts.link.mission_client import wait_heartbeat
+        kept = conn if wait_heartbeat(conn, sysid, wait_s) is not None else None
+    else:
+        kept = heard(conn, sysid, wait_s)
+    if kept is None:
+        conn.close()
+        raise UserError(f"no vehicle (sysid {sysid}) heard on {address} within {wait_s:g} s")
+    return kept
 
 
 def connect(address: str, *, source_system: int = GCS_SYSID, source_component: int = GCS_COMPID,
