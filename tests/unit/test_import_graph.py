@@ -13,7 +13,8 @@ The layers (docs/architecture.md):
     gcs_scripts            ground station, research tools: may import anything below
     sim_bridge/runners     closed loops without MAVLink: the autopilot's core and the plant
     sim_bridge (the rest)  the plant and its HIL side: firmware_py's shared library only
-    firmware_py            the autopilot: never the plant, never the ground station
+    firmware_py            the autopilot: never the plant, never the ground station;
+                           its shared library (SHARED_FIRMWARE) imports only itself
 """
 from __future__ import annotations
 
@@ -146,8 +147,11 @@ def strongly_connected(edges: dict[str, dict[str, int]]) -> list[list[str]]:
 
 
 def shortest_cycle(edges: dict[str, dict[str, int]], component: list[str]) -> list[str]:
-    """A shortest cycle from the component's first module back to it, inside the component."""
-    start, inside = component[0], set(component)
+    """A shortest cycle of the component (the first by name of its starts among the shortest)."""
+    return min((_shortest_cycle_from(edges, start, set(component)) for start in component), key=len)
+
+
+def _shortest_cycle_from(edges: dict[str, dict[str, int]], start: str, inside: set[str]) -> list[str]:
     came_from: dict[str, str | None] = {start: None}
     queue = deque([start])
     while queue:
@@ -161,7 +165,7 @@ def shortest_cycle(edges: dict[str, dict[str, int]], component: list[str]) -> li
             if w in inside and w not in came_from:
                 came_from[w] = v
                 queue.append(w)
-    raise AssertionError(f"no cycle in {component}")
+    raise AssertionError(f"no cycle through {start}")
 
 
 def cycle_report(graph: Graph) -> list[str]:
@@ -183,11 +187,19 @@ def layer_violation(importer: str, imported: str) -> str | None:
         return "the autopilot never imports the plant or the ground station"
     if _within(importer, "sim_bridge") and _within(imported, "gcs_scripts"):
         return "the plant never imports the ground station"
-    if (_within(importer, "sim_bridge") and not _within(importer, RUNNERS) and _within(imported, "firmware_py")
-            and not any(_within(imported, shared) for shared in SHARED_FIRMWARE)):
+    if not _within(imported, "firmware_py") or _shared(imported):
+        return None
+    if _within(importer, "sim_bridge") and not _within(importer, RUNNERS):
         return ("outside sim_bridge/runners the plant takes from firmware_py only its shared library "
                 "(SHARED_FIRMWARE in tests/unit/test_import_graph.py), never the autopilot's logic")
+    if _shared(importer):
+        return ("the shared library (SHARED_FIRMWARE) imports nothing else of firmware_py, so what the "
+                "plant imports of it brings none of the autopilot's logic along")
     return None
+
+
+def _shared(module: str) -> bool:
+    return any(_within(module, shared) for shared in SHARED_FIRMWARE)
 
 
 def layer_report(graph: Graph) -> list[str]:
@@ -275,6 +287,8 @@ def test_the_layer_rules():
     for shared in ("firmware_py.mavlink.dialect", "firmware_py.core.quad_model", "firmware_py.errors",
                    "firmware_py.core.jit", "firmware_py.realtime"):
         assert layer_violation("sim_bridge.hil.sim_process", shared) is None
-    assert layer_violation("firmware_py.core.quad_modelling", "x") is None
+    assert layer_violation("firmware_py.core.quad_model", "firmware_py.core.jit") is None
+    assert layer_violation("firmware_py.mavlink.params", "firmware_py.parameters")       # shared -> logic
+    assert layer_violation("firmware_py.node", "firmware_py.vehicle") is None
     assert layer_violation("sim_bridge.plant.dynamics", "firmware_py.core.quad_modelling")
     assert layer_violation("gcs_scripts.cli.main", "sim_bridge.runners.offline") is None
