@@ -9,6 +9,7 @@ import os
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 from firmware_py.core.calibration import load_calibration
@@ -85,32 +86,102 @@ def _table(header: list[str], rows: list[list]) -> str:
 
 
 def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
+    """Fly, plot and write out/reproduction.md (figures in out/figures); quick: the paper's
+    scenarios only, sweep: also the loss sweep."""
     out.mkdir(parents=True, exist_ok=True)
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
     wall0 = time.perf_counter()
-    md: list[str] = []
+    paper = fly_paper_scenarios()
+    plot_paper_scenarios(paper, fig_dir)
+    md = _md_header() + _md_modes(paper) + _md_table2(paper)
+    if not quick:
+        md += _md_estimators(fly_estimators())
+    if sweep and not quick:
+        summaries = fly_sweep()
+        plot_sweep(summaries, fig_dir)
+        md += _md_sweep(summaries)
+    md += _md_closing(wall0)
+    path = out / "reproduction.md"
+    write_atomic(path, "\n".join(md))
+    return path
 
-    # 1. The paper's six scenarios, kept whole for the figures.
-    recs, sums = {}, {}
+
+# ---- flying ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PaperFlights:
+    """The paper's six scenarios, kept whole for the figures, and the Table II flights."""
+    records: dict            # (trajectory, reconfig) -> FlightRecord
+    summaries: dict          # (trajectory, reconfig) -> summary
+    table2: object           # FlightRecord: the fault-free helix under Table II's gains
+    table2_summary: dict
+    printed_pd: dict         # summary: the helix under eq (37) as printed (no feed-forward)
+
+
+def fly_paper_scenarios() -> PaperFlights:
+    records, summaries = {}, {}
     for tr in TRAJECTORIES:
         for mode in MODES:
             rec = simulate(scenario(tr, mode))
-            recs[tr, mode] = rec
-            sums[tr, mode] = clean_json(record_summary(rec))
+            records[tr, mode] = rec
+            summaries[tr, mode] = clean_json(record_summary(rec))
+    t2 = simulate(scenario("helix", "addition", faults=(), gains="table2"))
+    return PaperFlights(records, summaries, t2, clean_json(record_summary(t2)),
+                        _summary(scenario("helix", "addition", feedforward=False)))
+
+
+ESTIMATOR_CASES = tuple((tr, m, loss) for tr in TRAJECTORIES for m in (1, 2, 3, 4) for loss in (0.2, 0.55, 0.7))
+
+
+def fly_estimators() -> list[list]:
+    """The paper's polynomial against the direct inversion: a table row per case."""
+    cfgs = [scenario(tr, "addition", faults=(MotorFault(m, loss, 40.0),), duration=60.0, fdi_method=method)
+            for method in ("inversion", "polynomial") for tr, m, loss in ESTIMATOR_CASES]
+    res = _map(cfgs)
+    half = len(ESTIMATOR_CASES)
+    rows = []
+    for i, (tr, m, loss) in enumerate(ESTIMATOR_CASES):
+        a, b = res[i]["fault_estimate"], res[half + i]["fault_estimate"]
+        rows.append([tr, m, loss, a["isolated_motor"], a.get("loss_at_onset_plus_1s"), a.get("max_est_err_after_1s"),
+                     b["isolated_motor"], b.get("loss_at_onset_plus_1s"), b.get("max_est_err_after_1s")])
+    return rows
+
+
+def fly_sweep() -> dict:
+    """(trajectory, reconfig) -> a summary per loss of SWEEP_LOSSES (motor 1 at 40 s, 70 s)."""
+    keys = [(tr, mode) for tr in TRAJECTORIES for mode in MODES]
+    cfgs = [scenario(tr, mode, faults=(MotorFault(1, loss, 40.0),) if loss > 0 else (), duration=70.0)
+            for tr, mode in keys for loss in SWEEP_LOSSES]
+    res = iter(_map(cfgs))
+    return {key: [next(res) for _ in SWEEP_LOSSES] for key in keys}
+
+
+# ---- plotting ----------------------------------------------------------------------------------
+
+def plot_paper_scenarios(paper: PaperFlights, fig_dir: Path) -> None:
+    recs = paper.records
     for tr in TRAJECTORIES:
         figures.plot_flight(figures.series_from_record(recs[tr, "addition"]), fig_dir, f"{tr}_addition")
         figures.plot_rotor_comparison({m: figures.series_from_record(recs[tr, m]) for m in MODES},
                                       fig_dir / f"{tr}_rotors_by_mode.png", window=(38.0, 50.0))
-
-    # 2. Table II as printed, and the paper's position loop without feed-forward.
-    t2 = simulate(scenario("helix", "addition", faults=(), gains="table2"))
-    figures.plot_divergence(figures.series_from_record(t2), fig_dir / "table2_divergence.png",
+    figures.plot_divergence(figures.series_from_record(paper.table2), fig_dir / "table2_divergence.png",
                             "Helix, fault-free, Table II gains (c, k of the paper)")
-    t2_sum = clean_json(record_summary(t2))
-    paper_pd = _summary(scenario("helix", "addition", feedforward=False))
 
-    md += [
+
+def plot_sweep(summaries: dict, fig_dir: Path) -> None:
+    for tr in TRAJECTORIES:
+        surv = {mode: [survived(s) for s in summaries[tr, mode]] for mode in MODES}
+        rms = {mode: [s["tracking"]["rms_dev_from_fault_free_m"] if s["completed"] else None
+                      for s in summaries[tr, mode]] for mode in MODES}
+        figures.plot_sweep(list(SWEEP_LOSSES), surv, rms, fig_dir / f"sweep_{tr}.png",
+                           f"{tr}: loss of motor 1 at 40 s")
+
+
+# ---- the report ----------------------------------------------------------------------------------
+
+def _md_header() -> list[str]:
+    return [
         "# Reproduction of the paper's results",
         "",
         "Generated by `aftc reproduce` (`make reproduce` rewrites this file). Paper: Merheb, Noura,",
@@ -119,14 +190,16 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
         "the autopilot learns of it only through its sliding-mode observer. 100 s flights,",
         "control 500 Hz, physics RK4 1 kHz, default gains (docs/gains.md), estimator: inversion.",
         "",
-        "## Passive vs addition vs scaling",
-        "",
     ]
+
+
+def _md_modes(paper: PaperFlights) -> list[str]:
+    md = ["## Passive vs addition vs scaling", ""]
     hdr = ["path", "reconfig", "completed", "RMS err before [m]", "RMS err after [m]", "max err after [m]",
            "RMS dev. from fault-free [m]", "max att err (≥5 s after) [rad]", "max yaw err [rad]",
            "rotor ripple >2 Hz [rad/s]", "detected at [s]", "motor", "F̂ at +1 s", "final F̂"]
     rows = []
-    for (tr, mode), s in sums.items():
+    for (tr, mode), s in paper.summaries.items():
         t, fe = s["tracking"], s["fault_estimate"]
         rows.append([tr, mode, s["completed"], t["rms_pos_err_before_fault_m"], t["rms_pos_err_after_fault_m"],
                      t["max_pos_err_after_fault_m"], t["rms_dev_from_fault_free_m"],
@@ -150,94 +223,76 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
     md += ["Rotor speeds of the three modes around the fault (the paper's Fig. 11 shows scaling oscillating):",
            "", "![helix rotors by mode](figures/helix_rotors_by_mode.png)",
            "![square rotors by mode](figures/square_rotors_by_mode.png)", ""]
+    return md
 
-    md += ["## Table II and the printed position loop", "",
-           "With the paper's Table II gains under the rate-level reading of the surface (notes item 3),",
-           f"the fault-free helix ends with: *{t2_sum['end_reason']}* at t = {t2_sum['sim_time_s']:.1f} s.",
-           "k_φ = 0.916 rad/s² is the whole roll authority of the switching term, far below what the",
-           "position loop asks: roll lags its reference, the position loop winds up against the ±0.31 rad",
-           "clamp and the loop diverges. The project's default gains (docs/gains.md) are used instead;",
-           "`--gains table2` keeps the paper's set selectable.", "",
-           "![Table II divergence](figures/table2_divergence.png)", "",
-           "Eq (37) as printed (PD on position error and velocity, no reference feed-forward) flies the",
-           f"helix with an RMS error of {_fmt(paper_pd['tracking']['rms_pos_err_before_fault_m'])} m before the fault and "
-           f"{_fmt(paper_pd['tracking']['rms_pos_err_after_fault_m'])} m after (the PD lags the moving",
-           "reference by about kd·v/kp); with feed-forward of the reference velocity and acceleration",
-           f"(the default) it is {_fmt(sums['helix', 'addition']['tracking']['rms_pos_err_before_fault_m'])} m / "
-           f"{_fmt(sums['helix', 'addition']['tracking']['rms_pos_err_after_fault_m'])} m.", ""]
 
-    # 3. Estimators: the paper's polynomial against the direct inversion.
-    if not quick:
-        cases = [(tr, m, loss) for tr in TRAJECTORIES for m in (1, 2, 3, 4) for loss in (0.2, 0.55, 0.7)]
-        cfgs = []
-        for method in ("inversion", "polynomial"):
-            for tr, m, loss in cases:
-                cfgs.append(scenario(tr, "addition", faults=(MotorFault(m, loss, 40.0),), duration=60.0,
-                                     fdi_method=method))
-        res = _map(cfgs)
-        half = len(cases)
-        rows = []
-        for i, (tr, m, loss) in enumerate(cases):
-            a, b = res[i]["fault_estimate"], res[half + i]["fault_estimate"]
-            rows.append([tr, m, loss, a["isolated_motor"], a.get("loss_at_onset_plus_1s"), a.get("max_est_err_after_1s"),
-                         b["isolated_motor"], b.get("loss_at_onset_plus_1s"), b.get("max_est_err_after_1s")])
-        err_inv = max(r[5] for r in rows if r[5] is not None)
-        err_poly = max(r[8] for r in rows if r[8] is not None)
-        md += ["## Fault estimation: the paper's polynomial vs direct inversion", "",
-               "Both read only the observer's injection. The polynomial (`aftc calibrate`, degree "
-               f"{load_calibration().degree}, fitted in hover) maps one axis's injection to a loss; the inversion",
-               "maps the four-channel injection through Γ⁻¹ and the commanded rotor speeds (notes item 9).",
-               "Helix and square, 60 s, fault at 40 s, addition:", "",
-               _table(["path", "motor", "loss", "inv: motor", "inv: F̂ at +1 s", "inv: max |F̂−F| after +1 s",
-                       "poly: motor", "poly: F̂ at +1 s", "poly: max |F̂−F| after +1 s"], rows), "",
-               f"Worst error after the first second: inversion {err_inv:.4f}, polynomial {err_poly:.4f}.",
-               "Along the helix the inversion is exact to 1e-5 while the polynomial, fitted at hover trim,",
-               "is biased by about 0.006. During the square's corner manoeuvres (10 m steps, rotors at",
-               "their limits, yaw torque shed) the inversion shows short transients on the pitch-axis",
-               "motors 1 and 3, up to 0.5 at 70 % loss: it divides the yaw-channel injection by the small",
-               "drag coefficient d, which amplifies the observer's discretisation error in violent",
-               "manoeuvres. The single-axis polynomial is steadier there (≤ 0.09). Both isolate the right",
-               "motor every time and are within 0.05 one second after onset. The inversion is the default",
-               "(exact in steady flight, any trim, several faults at once); freezing it while rotors",
-               "saturate is left for later.", ""]
+def _md_table2(paper: PaperFlights) -> list[str]:
+    t2_sum, paper_pd, ff = paper.table2_summary, paper.printed_pd, paper.summaries["helix", "addition"]
+    return ["## Table II and the printed position loop", "",
+            "With the paper's Table II gains under the rate-level reading of the surface (notes item 3),",
+            f"the fault-free helix ends with: *{t2_sum['end_reason']}* at t = {t2_sum['sim_time_s']:.1f} s.",
+            "k_φ = 0.916 rad/s² is the whole roll authority of the switching term, far below what the",
+            "position loop asks: roll lags its reference, the position loop winds up against the ±0.31 rad",
+            "clamp and the loop diverges. The project's default gains (docs/gains.md) are used instead;",
+            "`--gains table2` keeps the paper's set selectable.", "",
+            "![Table II divergence](figures/table2_divergence.png)", "",
+            "Eq (37) as printed (PD on position error and velocity, no reference feed-forward) flies the",
+            f"helix with an RMS error of {_fmt(paper_pd['tracking']['rms_pos_err_before_fault_m'])} m before the fault and "
+            f"{_fmt(paper_pd['tracking']['rms_pos_err_after_fault_m'])} m after (the PD lags the moving",
+            "reference by about kd·v/kp); with feed-forward of the reference velocity and acceleration",
+            f"(the default) it is {_fmt(ff['tracking']['rms_pos_err_before_fault_m'])} m / "
+            f"{_fmt(ff['tracking']['rms_pos_err_after_fault_m'])} m.", ""]
 
-    # 4. Sweep of the loss per mode.
-    if sweep and not quick:
-        cfgs = [scenario(tr, mode, faults=(MotorFault(1, loss, 40.0),) if loss > 0 else (), duration=70.0)
-                for tr in TRAJECTORIES for mode in MODES for loss in SWEEP_LOSSES]
-        res = iter(_map(cfgs))
-        md += ["## Largest loss survived (motor 1, onset 40 s, 70 s flights)", "",
-               "Survived = flew to the end without crash or divergence, stayed within an RMS deviation",
-               f"of {SURVIVAL_DEV_M:g} m from the same flight without the fault (after onset), and kept its",
-               f"heading (yaw error ≤ {SURVIVAL_YAW_RAD:g} rad from 5 s after onset).", ""]
-        summary_rows = []
-        for tr in TRAJECTORIES:
-            surv, rms = {}, {}
-            for mode in MODES:
-                ss = [next(res) for _ in SWEEP_LOSSES]
-                surv[mode] = [survived(s) for s in ss]
-                rms[mode] = [s["tracking"]["rms_dev_from_fault_free_m"] if s["completed"] else None for s in ss]
-                largest, first_fail = _largest(SWEEP_LOSSES, surv[mode])
-                pos_only, _ = _largest(SWEEP_LOSSES, [survived(s, hold_yaw=False) for s in ss])
-                summary_rows.append([tr, mode, f"{largest * 100:.0f} %",
-                                     f"{first_fail * 100:.0f} %" if first_fail is not None else "none ≤ 90 %",
-                                     f"{pos_only * 100:.0f} %"])
-            figures.plot_sweep(list(SWEEP_LOSSES), surv, rms, fig_dir / f"sweep_{tr}.png",
-                               f"{tr}: loss of motor 1 at 40 s")
-        md += [_table(["path", "reconfig", "largest loss survived (heading held)", "first loss lost",
-                       "largest loss with position held, yaw given up"], summary_rows), "",
-               "Beyond about 80 % one rotor cannot balance the others with full attitude control (notes",
-               "item 11). The allocation sheds yaw torque first when rotors saturate, so past that limit",
-               "the vehicle can keep its position while it spins in yaw: a relaxed hover that emerges",
-               "from the saturation priority, not a designed strategy.", "",
-               "![sweep helix](figures/sweep_helix.png)", "![sweep square](figures/sweep_square.png)", ""]
 
-    md += ["## Where this matches the paper and where it differs", "", MATCH_TEXT, "",
-           f"*Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-           f"this report took {time.perf_counter() - wall0:.0f} s to produce.*", ""]
-    path = out / "reproduction.md"
-    write_atomic(path, "\n".join(md))
-    return path
+def _md_estimators(rows: list[list]) -> list[str]:
+    err_inv = max(r[5] for r in rows if r[5] is not None)
+    err_poly = max(r[8] for r in rows if r[8] is not None)
+    return ["## Fault estimation: the paper's polynomial vs direct inversion", "",
+            "Both read only the observer's injection. The polynomial (`aftc calibrate`, degree "
+            f"{load_calibration().degree}, fitted in hover) maps one axis's injection to a loss; the inversion",
+            "maps the four-channel injection through Γ⁻¹ and the commanded rotor speeds (notes item 9).",
+            "Helix and square, 60 s, fault at 40 s, addition:", "",
+            _table(["path", "motor", "loss", "inv: motor", "inv: F̂ at +1 s", "inv: max |F̂−F| after +1 s",
+                    "poly: motor", "poly: F̂ at +1 s", "poly: max |F̂−F| after +1 s"], rows), "",
+            f"Worst error after the first second: inversion {err_inv:.4f}, polynomial {err_poly:.4f}.",
+            "Along the helix the inversion is exact to 1e-5 while the polynomial, fitted at hover trim,",
+            "is biased by about 0.006. During the square's corner manoeuvres (10 m steps, rotors at",
+            "their limits, yaw torque shed) the inversion shows short transients on the pitch-axis",
+            "motors 1 and 3, up to 0.5 at 70 % loss: it divides the yaw-channel injection by the small",
+            "drag coefficient d, which amplifies the observer's discretisation error in violent",
+            "manoeuvres. The single-axis polynomial is steadier there (≤ 0.09). Both isolate the right",
+            "motor every time and are within 0.05 one second after onset. The inversion is the default",
+            "(exact in steady flight, any trim, several faults at once); freezing it while rotors",
+            "saturate is left for later.", ""]
+
+
+def _md_sweep(summaries: dict) -> list[str]:
+    rows = []
+    for tr in TRAJECTORIES:
+        for mode in MODES:
+            ss = summaries[tr, mode]
+            largest, first_fail = _largest(SWEEP_LOSSES, [survived(s) for s in ss])
+            pos_only, _ = _largest(SWEEP_LOSSES, [survived(s, hold_yaw=False) for s in ss])
+            rows.append([tr, mode, f"{largest * 100:.0f} %",
+                         f"{first_fail * 100:.0f} %" if first_fail is not None else "none ≤ 90 %",
+                         f"{pos_only * 100:.0f} %"])
+    return ["## Largest loss survived (motor 1, onset 40 s, 70 s flights)", "",
+            "Survived = flew to the end without crash or divergence, stayed within an RMS deviation",
+            f"of {SURVIVAL_DEV_M:g} m from the same flight without the fault (after onset), and kept its",
+            f"heading (yaw error ≤ {SURVIVAL_YAW_RAD:g} rad from 5 s after onset).", "",
+            _table(["path", "reconfig", "largest loss survived (heading held)", "first loss lost",
+                    "largest loss with position held, yaw given up"], rows), "",
+            "Beyond about 80 % one rotor cannot balance the others with full attitude control (notes",
+            "item 11). The allocation sheds yaw torque first when rotors saturate, so past that limit",
+            "the vehicle can keep its position while it spins in yaw: a relaxed hover that emerges",
+            "from the saturation priority, not a designed strategy.", "",
+            "![sweep helix](figures/sweep_helix.png)", "![sweep square](figures/sweep_square.png)", ""]
+
+
+def _md_closing(wall0: float) -> list[str]:
+    return ["## Where this matches the paper and where it differs", "", MATCH_TEXT, "",
+            f"*Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+            f"this report took {time.perf_counter() - wall0:.0f} s to produce.*", ""]
 
 
 MATCH_TEXT = """\
