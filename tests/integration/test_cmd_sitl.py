@@ -63,7 +63,7 @@ def sitl_processes(instance: int) -> list[str]:
     """aftc-sim / aftc-autopilot processes of an instance still running (from `ps`; -ww: a pipe
     would cut the lines at 80 columns, before the --instance of a long install path)."""
     out = subprocess.run(["ps", "-ww", "-eo", "pid,args"], capture_output=True, text=True, timeout=10).stdout
-    rx = re.compile(rf"(sim_bridge\.sim_process|firmware_py\.autopilot|aftc-sim|aftc-autopilot)"
+    rx = re.compile(rf"(sim_bridge\.hil\.sim_process|firmware_py\.autopilot|aftc-sim|aftc-autopilot)"
                     rf".*--instance {instance}(\s|$)")
     return [line.strip() for line in out.splitlines()[1:] if rx.search(line)]
 
