@@ -11,6 +11,7 @@ from pymavlink import mavutil
 from firmware_py.errors import UserError
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.link import enforce_signing_rules, signing_key
+from gcs_scripts.link.mission_client import wait_heartbeat
 
 GCS_SYSID = 255
 GCS_COMPID = aftc.MAV_COMP_ID_MISSIONPLANNER
@@ -56,7 +57,6 @@ def connect_to_vehicle(address: str, key: str | None, sysid: int, wait_s: float,
     except (OSError, ValueError) as e:
         raise UserError(f"cannot open {address}: {e}") from None
     if heard is None:
-        from gcs_scripts.link.mission_client import wait_heartbeat
         kept = conn if wait_heartbeat(conn, sysid, wait_s) is not None else None
     else:
         kept = heard(conn, sysid, wait_s)
