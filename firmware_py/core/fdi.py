@@ -21,6 +21,12 @@ import numpy as np
 from firmware_py.airframe import B, D, IX, IY, IZ, L, M
 from firmware_py.core.config import (FDI_DELAY, FDI_MINALT, FDI_PERSIST, FDI_TAU, FDI_THR, FMAX)
 from firmware_py.core.jit import kernel
+from firmware_py.core.state import X_PHI, X_PSI, X_THETA, X_Z
+
+# Columns of the FDI state (`fdi_update`'s state, CoreState.fdi): detected (0 or 1), the time
+# of detection, the time airborne (FDI starts after cp[FDI_DELAY] of it).
+DETECTED, T_DETECT, AIRBORNE_S = range(3)
+NFDI = 3
 
 # Sign of the injection on its axis when motor i loses effectiveness.
 POLY_AXIS = (4, 3, 4, 3)          # injection channel: q for motors 1, 3; p for 2, 4
@@ -30,12 +36,12 @@ OBSERVABLE_W2 = 100.0**2          # (rad/s)^2: below this a rotor's loss is not 
 
 @kernel
 def loss_by_inversion(inj, x, w, af, out):
-    sph = math.sin(x[6])
-    cph = math.cos(x[6])
-    sth = math.sin(x[8])
-    cth = math.cos(x[8])
-    sps = math.sin(x[10])
-    cps = math.cos(x[10])
+    sph = math.sin(x[X_PHI])
+    cph = math.cos(x[X_PHI])
+    sth = math.sin(x[X_THETA])
+    cth = math.cos(x[X_THETA])
+    sps = math.sin(x[X_PSI])
+    cps = math.cos(x[X_PSI])
     n0 = sps * sph + cps * sth * cph
     n1 = -cps * sph + sps * sth * cph
     n2 = cth * cph
@@ -72,16 +78,16 @@ def loss_by_polynomial(inj, poly, out):
 
 @kernel
 def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
-    """Filter, detect, isolate. state = [detected, t_detect, airborne_time] (in place).
+    """Filter, detect, isolate. state = [detected, t_detect, airborne_time] (in place, NFDI).
 
     Writes the loss the reconfiguration may use into f_applied.
     """
-    enabled = x[4] > cp[FDI_MINALT]
+    enabled = x[X_Z] > cp[FDI_MINALT]
     if enabled:
-        state[2] += dt
+        state[AIRBORNE_S] += dt
     else:
-        state[2] = 0.0
-    enabled = enabled and state[2] >= cp[FDI_DELAY]
+        state[AIRBORNE_S] = 0.0
+    enabled = enabled and state[AIRBORNE_S] >= cp[FDI_DELAY]
     alpha = dt / (cp[FDI_TAU] + dt)
     for i in range(4):
         if enabled:
@@ -93,11 +99,11 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
                 timers[i] = 0.0
             if timers[i] >= cp[FDI_PERSIST] and not isolated[i]:
                 isolated[i] = True
-                if state[0] == 0.0:
-                    state[0] = 1.0
-                    state[1] = t
+                if state[DETECTED] == 0.0:
+                    state[DETECTED] = 1.0
+                    state[T_DETECT] = t
         else:
             timers[i] = 0.0
-            if state[0] == 0.0:
+            if state[DETECTED] == 0.0:
                 f_filt[i] = 0.0      # before any detection, nothing to hold
         f_applied[i] = min(max(f_filt[i], 0.0), cp[FMAX]) if isolated[i] else 0.0

@@ -19,11 +19,13 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
-from firmware_py.core.fdi import fdi_update, loss_by_inversion, loss_by_polynomial
+from firmware_py.core.fdi import NFDI, fdi_update, loss_by_inversion, loss_by_polynomial
 from firmware_py.core.jit import kernel, vehicle_loop
-from firmware_py.core.observer import injection, observer_update
+from firmware_py.core.observer import VEL, injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
+from firmware_py.core.reference import REF_AZ, REF_VZ, REF_Z
 from firmware_py.core.smc import smc_controls
+from firmware_py.core.state import NX, X_Z
 
 # Columns of the diagnostics array.
 D_U = 0          # U_R, 4
@@ -41,19 +43,19 @@ class CoreState:
     integ: np.ndarray      # (N, 4) SMC integrals
     v_est: np.ndarray      # (N, 6) observer velocity estimates
     e: np.ndarray          # (N, 6) observer error
-    x_prev: np.ndarray     # (N, 12) last measured state
+    x_prev: np.ndarray     # (N, NX) last measured state
     w_prev: np.ndarray     # (N, 4) last rotor command
     started: np.ndarray    # (N,) bool
     f_filt: np.ndarray     # (N, 4) filtered loss estimate
     timers: np.ndarray     # (N, 4) time above threshold
     isolated: np.ndarray   # (N, 4) bool, latched
-    fdi: np.ndarray        # (N, 3) [detected, t_detect, airborne time]
+    fdi: np.ndarray        # (N, NFDI) [detected, t_detect, airborne time] (fdi.py)
 
     @classmethod
     def new(cls, n: int) -> "CoreState":
-        return cls(np.zeros((n, 4)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 12)),
+        return cls(np.zeros((n, 4)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, NX)),
                    np.zeros((n, 4)), np.zeros(n, dtype=np.bool_), np.zeros((n, 4)),
-                   np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, 3)))
+                   np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, NFDI)))
 
     def copy(self) -> "CoreState":
         return CoreState(*(getattr(self, f.name).copy() for f in fields(self)))
@@ -62,14 +64,14 @@ class CoreState:
 @kernel
 def scratch():
     """Work arrays of one vehicle's period (allocated once per caller, not per period)."""
-    return (np.ones(4), np.empty(12), np.empty(12), np.empty(6), np.empty(4), np.empty(4),
+    return (np.ones(4), np.empty(NX), np.empty(NX), np.empty(6), np.empty(4), np.empty(4),
             np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3))
 
 
 @kernel
 def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
                  f_filt, timers, isolated, fdi, W_out, diag, scr):
-    """One period of vehicle i: measured state x (12) and reference ref (11) in, W_out[i] out.
+    """One period of vehicle i: measured state x (NX) and reference ref (NREF) in, W_out[i] out.
     The state arrays are the batch's (N, ...); cp is this vehicle's configuration vector."""
     ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
     mode = int(cp[RECONF])
@@ -78,7 +80,7 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev
         observer_update(x_prev[i], x, w_prev[i], v_est[i], e[i], cp, af, dt, ones, a0, a1, inj)
     else:
         for j in range(6):
-            v_est[i, j] = x[2 * j + 1]
+            v_est[i, j] = x[VEL[j]]
             e[i, j] = 0.0
         started[i] = True
     injection(e[i], cp, inj)
@@ -93,11 +95,11 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev
     att[0] = phi_d
     att[1] = theta_d
     att[2] = psi_d
-    zref[0] = ref[2]
-    zref[1] = ref[5]
-    zref[2] = ref[8]
+    zref[0] = ref[REF_Z]
+    zref[1] = ref[REF_VZ]
+    zref[2] = ref[REF_AZ]
     # Integrators frozen while resting on the ground with nowhere to go.
-    integrate = x[4] > 0.02 or ref[2] > 0.02
+    integrate = x[X_Z] > 0.02 or ref[REF_Z] > 0.02
     smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
     motor_gains(f_app, mode, gains)
     allocate(u, gains, af, w)
@@ -113,7 +115,7 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev
         diag[i, D_ATT + j] = att[j]
     for j in range(6):
         diag[i, D_INJ + j] = inj[j]
-    for j in range(12):
+    for j in range(NX):
         x_prev[i, j] = x[j]
 
 

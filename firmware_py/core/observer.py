@@ -18,8 +18,9 @@ from firmware_py.core.config import ODL0, OK0, OL0
 from firmware_py.core.jit import kernel
 from firmware_py.core.quad_model import derivative
 from firmware_py.core.smc import sat
+from firmware_py.core.state import X_RATE, X_VEL
 
-VEL = (1, 3, 5, 7, 9, 11)   # indices of [vx, vy, vz, p, q, r] in X
+VEL = X_VEL + X_RATE        # indices of [vx, vy, vz, p, q, r] in X
 
 
 @kernel

@@ -7,7 +7,7 @@ what only the physical vehicle has: motor lag, faults, ground contact.
 Corrections to the printed equations (docs/paper_readings.md): l is counted once
 (it is inside U2, U3); angular drag keeps the sign of the rate, -K w|w|;
 gamma = W1 - W2 + W3 - W4 is the rotor-speed residue in rad/s.
-State X = [x, xd, y, yd, z, zd, phi, phid, theta, thetad, psi, psid], z up.
+State X = [x, xd, y, yd, z, zd, phi, phid, theta, thetad, psi, psid], z up (indices: state.py).
 """
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ import numpy as np
 from firmware_py.airframe import (BM, DZ, G, GX, GY, GZ, IRX, IRY, KFAX_I, KFAY_I, KFAZ_I,
                                   KFTX_M, KFTY_M, KFTZ_M, LBX, LBY)
 from firmware_py.core.jit import kernel
-
-NX = 12
+from firmware_py.core.state import (NX, X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_VX, X_VY, X_VZ,
+                                    X_X, X_Y, X_Z)
 
 
 @kernel
@@ -33,27 +33,27 @@ def derivative(x, w, eff, af, out):
     q4 = eff[3] * w[3] * w[3]
     a = (q1 + q2 + q3 + q4) * af[BM]                         # U1 / m
     gam = w[0] - w[1] + w[2] - w[3]                          # eq (7), notes item 1
-    sph = math.sin(x[6])
-    cph = math.cos(x[6])
-    sth = math.sin(x[8])
-    cth = math.cos(x[8])
-    sps = math.sin(x[10])
-    cps = math.cos(x[10])
-    p = x[7]
-    q = x[9]
-    r = x[11]
-    out[0] = x[1]
-    out[1] = a * (sps * sph + cps * sth * cph) - af[KFTX_M] * x[1]
-    out[2] = x[3]
-    out[3] = a * (-cps * sph + sps * sth * cph) - af[KFTY_M] * x[3]
-    out[4] = x[5]
-    out[5] = a * cth * cph - af[KFTZ_M] * x[5] - af[G]
-    out[6] = p
-    out[7] = af[GX] * q * r + af[IRX] * q * gam - af[KFAX_I] * p * abs(p) + af[LBX] * (q4 - q2)
-    out[8] = q
-    out[9] = af[GY] * p * r - af[IRY] * p * gam - af[KFAY_I] * q * abs(q) + af[LBY] * (q1 - q3)
-    out[10] = r
-    out[11] = af[GZ] * p * q - af[KFAZ_I] * r * abs(r) + af[DZ] * (-q1 + q2 - q3 + q4)
+    sph = math.sin(x[X_PHI])
+    cph = math.cos(x[X_PHI])
+    sth = math.sin(x[X_THETA])
+    cth = math.cos(x[X_THETA])
+    sps = math.sin(x[X_PSI])
+    cps = math.cos(x[X_PSI])
+    p = x[X_P]
+    q = x[X_Q]
+    r = x[X_R]
+    out[X_X] = x[X_VX]
+    out[X_VX] = a * (sps * sph + cps * sth * cph) - af[KFTX_M] * x[X_VX]
+    out[X_Y] = x[X_VY]
+    out[X_VY] = a * (-cps * sph + sps * sth * cph) - af[KFTY_M] * x[X_VY]
+    out[X_Z] = x[X_VZ]
+    out[X_VZ] = a * cth * cph - af[KFTZ_M] * x[X_VZ] - af[G]
+    out[X_PHI] = p
+    out[X_P] = af[GX] * q * r + af[IRX] * q * gam - af[KFAX_I] * p * abs(p) + af[LBX] * (q4 - q2)
+    out[X_THETA] = q
+    out[X_Q] = af[GY] * p * r - af[IRY] * p * gam - af[KFAY_I] * q * abs(q) + af[LBY] * (q1 - q3)
+    out[X_PSI] = r
+    out[X_R] = af[GZ] * p * q - af[KFAZ_I] * r * abs(r) + af[DZ] * (-q1 + q2 - q3 + q4)
 
 
 def derivative_of(x, w, eff, af) -> np.ndarray:

@@ -17,6 +17,7 @@ import math
 from firmware_py.airframe import G, GX, GY, GZ, IX, IY, IZ, KFAX_I, KFAY_I, KFAZ_I, KFTZ_M, M
 from firmware_py.core.config import C0, IMAX0, K0, KI0, PHI0
 from firmware_py.core.jit import kernel
+from firmware_py.core.state import X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_VZ, X_Z
 
 
 @kernel
@@ -34,21 +35,21 @@ def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
     ix = af[IX]
     iy = af[IY]
     iz = af[IZ]
-    p = x[7]
-    q = x[9]
-    r = x[11]
+    p = x[X_P]
+    q = x[X_Q]
+    r = x[X_R]
     # Channel errors and reference accelerations [z, phi, theta, psi].
-    e0 = zref[0] - x[4]
-    de0 = zref[1] - x[5]
-    e1 = att_d[0] - x[6]
+    e0 = zref[0] - x[X_Z]
+    de0 = zref[1] - x[X_VZ]
+    e1 = att_d[0] - x[X_PHI]
     de1 = -p
-    e2 = att_d[1] - x[8]
+    e2 = att_d[1] - x[X_THETA]
     de2 = -q
-    e3 = att_d[2] - x[10]
+    e3 = att_d[2] - x[X_PSI]
     e3 = math.atan2(math.sin(e3), math.cos(e3))      # shortest way round in yaw
     de3 = -r
     # f~(X): the model's drift without the gamma term.
-    f0 = -af[KFTZ_M] * x[5] - af[G]
+    f0 = -af[KFTZ_M] * x[X_VZ] - af[G]
     f1 = af[GX] * q * r - af[KFAX_I] * p * abs(p)
     f2 = af[GY] * p * r - af[KFAY_I] * q * abs(q)
     f3 = af[GZ] * p * q - af[KFAZ_I] * r * abs(r)
@@ -68,7 +69,7 @@ def smc_controls(x, zref, att_d, integ, cp, af, dt, integrate, u_out, s_out):
         v[j] = (acc_ref[j] + c * des[j] - fs[j] + cp[K0 + j] * sat(s / cp[PHI0 + j])
                 + cp[KI0 + j] * integ[j])
         s_out[j] = s
-    tilt = max(math.cos(x[6]) * math.cos(x[8]), 0.5)
+    tilt = max(math.cos(x[X_PHI]) * math.cos(x[X_THETA]), 0.5)
     u_out[0] = max(m / tilt * v[0], 0.0)       # g_z = cos(phi) cos(theta) / m
     u_out[1] = ix * v[1]                       # g = 1 / Ix (l once, notes item 2)
     u_out[2] = iy * v[2]

@@ -1,7 +1,7 @@
 """Reference trajectories of the paper, as pure functions of time.
 
-Each returns an array (len(t), 11): [xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psid, psird]
-in the paper's z-up frame. Velocities and accelerations are exact derivatives
+Each returns an array (len(t), NREF): [xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psid, psird]
+in the paper's z-up frame (indices: reference.py). Velocities and accelerations are exact derivatives
 (used by the feed-forward and by the SMC on z).
 """
 from __future__ import annotations
@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NREF = 11
+from firmware_py.core.reference import (NREF, REF_AX, REF_AY, REF_AZ, REF_VX, REF_VY, REF_VZ, REF_X,
+                                        REF_Y, REF_Z)
 
 
 @dataclass(frozen=True)
@@ -28,14 +29,14 @@ class Helix:
         w, r = self.rate, self.radius
         out = np.zeros((t.size, NREF))
         c, s = np.cos(w * t), np.sin(w * t)
-        out[:, 0] = r * c + self.cx
-        out[:, 1] = r * s + self.cy
-        out[:, 2] = self.z0 + self.climb * t
-        out[:, 3] = -r * w * s
-        out[:, 4] = r * w * c
-        out[:, 5] = self.climb
-        out[:, 6] = -r * w * w * c
-        out[:, 7] = -r * w * w * s
+        out[:, REF_X] = r * c + self.cx
+        out[:, REF_Y] = r * s + self.cy
+        out[:, REF_Z] = self.z0 + self.climb * t
+        out[:, REF_VX] = -r * w * s
+        out[:, REF_VY] = r * w * c
+        out[:, REF_VZ] = self.climb
+        out[:, REF_AX] = -r * w * w * c
+        out[:, REF_AY] = -r * w * w * s
         return out
 
 
@@ -73,15 +74,15 @@ class Square:
         t = np.atleast_1d(np.asarray(t, float))
         out = np.zeros((t.size, NREF))
         p, dp, ddp = _quintic(t / self.climb_s)
-        out[:, 2] = self.height * p
-        out[:, 5] = self.height * dp / self.climb_s
-        out[:, 8] = self.height * ddp / self.climb_s**2
+        out[:, REF_Z] = self.height * p
+        out[:, REF_VZ] = self.height * dp / self.climb_s
+        out[:, REF_AZ] = self.height * ddp / self.climb_s**2
         corners = np.array(self.corners())
         idx = np.where(t < self.first_corner_s, 0,
                        1 + ((t - self.first_corner_s) // self.leg_s).astype(int))
         idx = np.clip(idx, 0, len(corners) - 1)
-        out[:, 0] = corners[idx, 0]
-        out[:, 1] = corners[idx, 1]
+        out[:, REF_X] = corners[idx, 0]
+        out[:, REF_Y] = corners[idx, 1]
         return out
 
 
@@ -96,11 +97,11 @@ class Hover:
         t = np.atleast_1d(np.asarray(t, float))
         out = np.zeros((t.size, NREF))
         p, dp, ddp = _quintic(t / self.climb_s)
-        out[:, 0] = self.x
-        out[:, 1] = self.y
-        out[:, 2] = self.z * p
-        out[:, 5] = self.z * dp / self.climb_s
-        out[:, 8] = self.z * ddp / self.climb_s**2
+        out[:, REF_X] = self.x
+        out[:, REF_Y] = self.y
+        out[:, REF_Z] = self.z * p
+        out[:, REF_VZ] = self.z * dp / self.climb_s
+        out[:, REF_AZ] = self.z * ddp / self.climb_s**2
         return out
 
 
