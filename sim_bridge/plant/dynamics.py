@@ -5,7 +5,7 @@ place for them); here they are integrated by fixed-step RK4, with rotor speeds
 bounded to [0, omega_max], an optional first-order motor lag, the physical motor
 faults (effectiveness, stuck rotor) and ground contact.
 
-Every kernel works on a batch: X has shape (N, 12), rotor arrays (N, 4). A single
+Every kernel works on a batch: X has shape (N, NX), rotor arrays (N, 4). A single
 vehicle is N = 1. Compiled with numba so one code path serves both.
 """
 from __future__ import annotations
@@ -16,7 +16,8 @@ import numpy as np
 
 from firmware_py.airframe import B, G, M, TAU, WMAX
 from firmware_py.core.jit import kernel, vehicle_loop
-from firmware_py.core.quad_model import NX, derivative
+from firmware_py.core.quad_model import derivative
+from firmware_py.core.state import NX, X_P, X_PHI, X_Q, X_R, X_THETA, X_VX, X_VY, X_VZ, X_Z
 
 # Plant status flags, one per vehicle.
 AIRBORNE, LANDED, CRASHED = 0, 1, 2
@@ -41,35 +42,35 @@ def _rk4(x, w, eff, af, h, k1, k2, k3, k4, tmp):
 @kernel
 def _ground_contact(x, w, eff, af, crash_speed, crash_angle):
     """Project the state onto z >= 0. Returns the plant status for this vehicle."""
-    if x[4] > 0.0:
+    if x[X_Z] > 0.0:
         return AIRBORNE
-    impact = -x[5]
-    tilted = abs(x[6]) > crash_angle or abs(x[8]) > crash_angle
+    impact = -x[X_VZ]
+    tilted = abs(x[X_PHI]) > crash_angle or abs(x[X_THETA]) > crash_angle
     if impact > crash_speed or (tilted and impact > 0.1):
         return CRASHED
-    x[4] = 0.0
-    if x[5] < 0.0:
-        x[5] = 0.0
+    x[X_Z] = 0.0
+    if x[X_VZ] < 0.0:
+        x[X_VZ] = 0.0
     lift = 0.0
     for i in range(4):
         lift += af[B] * eff[i] * w[i] * w[i]
-    if lift * math.cos(x[6]) * math.cos(x[8]) <= af[M] * af[G]:
+    if lift * math.cos(x[X_PHI]) * math.cos(x[X_THETA]) <= af[M] * af[G]:
         # Resting on its legs: the ground holds it flat and still (yaw kept).
-        x[1] = 0.0
-        x[3] = 0.0
-        x[5] = 0.0
-        x[6] = 0.0
-        x[7] = 0.0
-        x[8] = 0.0
-        x[9] = 0.0
-        x[11] = 0.0
+        x[X_VX] = 0.0
+        x[X_VY] = 0.0
+        x[X_VZ] = 0.0
+        x[X_PHI] = 0.0
+        x[X_P] = 0.0
+        x[X_THETA] = 0.0
+        x[X_Q] = 0.0
+        x[X_R] = 0.0
         return LANDED
     return AIRBORNE
 
 
 @kernel
 def scratch():
-    """Work arrays of one vehicle's step: k1..k4, tmp (12 each), w (4)."""
+    """Work arrays of one vehicle's step: k1..k4, tmp (NX each), w (4)."""
     return np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(4)
 
 
@@ -101,7 +102,7 @@ def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, 
 def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed, crash_angle):
     """Advance N vehicles by dt with `substeps` RK4 steps, rotor commands held (ZOH).
 
-    X (N,12) state and W (N,4) actual rotor speeds are updated in place; status (N,)
+    X (N,NX) state and W (N,4) actual rotor speeds are updated in place; status (N,)
     holds AIRBORNE/LANDED/CRASHED (a crashed vehicle is frozen). Commands are
     clipped to [0, omega_max]; with motor_tau > 0 each rotor follows its command
     as a first-order lag (exact over each substep); a stuck rotor keeps STUCK_W.

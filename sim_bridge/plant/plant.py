@@ -31,11 +31,12 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.core.state import NX, X_ATT, X_POS, X_PSI, X_RATE, X_VEL, X_X, X_Y, X_Z
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.faults import FAULT_KINDS, MotorFault
 
 # Paper-state indices of each noise group: X = [x x' y y' z z' phi phi' theta theta' psi psi'].
-NOISE_GROUPS = {"pos": (0, 2, 4), "vel": (1, 3, 5), "att": (6, 8, 10), "rate": (7, 9, 11)}
+NOISE_GROUPS = {"pos": X_POS, "vel": X_VEL, "att": X_ATT, "rate": X_RATE}
 
 
 def initial_state(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float = 0.0) -> np.ndarray:
@@ -44,14 +45,14 @@ def initial_state(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float = 0
         raise ValueError("start position and yaw must be finite")
     if z < 0:
         raise ValueError(f"start altitude must be >= 0 (z up), got {z:g}")
-    s = np.zeros(12)
-    s[0], s[2], s[4], s[10] = x, y, z, psi
+    s = np.zeros(NX)
+    s[X_X], s[X_Y], s[X_Z], s[X_PSI] = x, y, z, psi
     return s
 
 
 def noise_std(pos: float = 0.0, vel: float = 0.0, att: float = 0.0, rate: float = 0.0) -> np.ndarray:
-    """Per-component std (12) of the measurement noise from per-group values (SI units)."""
-    std = np.zeros(12)
+    """Per-component std (NX) of the measurement noise from per-group values (SI units)."""
+    std = np.zeros(NX)
     for name, value in (("pos", pos), ("vel", vel), ("att", att), ("rate", rate)):
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"noise std {name} must be a finite number >= 0, got {value!r}")
@@ -89,7 +90,7 @@ class Truth(NamedTuple):
 
 
 class Plant:
-    """One vehicle: X (1, 12), rotor speeds W (1, 4), status, faults, clock (µs)."""
+    """One vehicle: X (1, NX), rotor speeds W (1, 4), status, faults, clock (µs)."""
 
     def __init__(self, airframe: Airframe | None = None, *, x0=None, period_usec: int = 2000,
                  substeps: int = 2, faults: Iterable[MotorFault] = (), noise=None,
@@ -105,22 +106,22 @@ class Plant:
         self.substeps = int(substeps)
         self.crash_speed, self.crash_angle = crash_speed_mps, crash_angle_rad
         self.X = np.array([initial_state() if x0 is None else np.asarray(x0, float)])
-        if self.X.shape != (1, 12) or not np.all(np.isfinite(self.X)):
-            raise ValueError("initial state must be 12 finite numbers")
+        if self.X.shape != (1, NX) or not np.all(np.isfinite(self.X)):
+            raise ValueError(f"initial state must be {NX} finite numbers")
         self.W = np.zeros((1, 4))
         self._w_cmd = np.zeros((1, 4))
         self.eff = np.ones((1, 4))
         self.stuck = np.zeros((1, 4), dtype=np.bool_)
         self.stuck_w = np.zeros((1, 4))
         self._kind = ["loe"] * 4                       # active fault kind per motor
-        on_ground = self.X[0, 4] <= 0.0
+        on_ground = self.X[0, X_Z] <= 0.0
         self.status = np.array([dynamics.LANDED if on_ground else dynamics.AIRBORNE], dtype=np.int64)
         self.time_usec = 0
         self._pending: list[tuple[int, int, MotorFault]] = []   # (onset µs, order, fault), sorted
         self._order = 0
         self._events: list[FaultEvent] = []
         if noise is not None:
-            noise = np.broadcast_to(np.asarray(noise, float), (12,)).copy()
+            noise = np.broadcast_to(np.asarray(noise, float), (NX,)).copy()
             if not (np.all(np.isfinite(noise)) and np.all(noise >= 0)):
                 raise ValueError("noise std must be finite and >= 0")
         self._noise = noise if noise is not None and np.any(noise > 0) else None
@@ -170,12 +171,12 @@ class Plant:
         return events
 
     def measured(self) -> np.ndarray:
-        """The state the sensors report (12): truth plus noise if any."""
+        """The state the sensors report (NX): truth plus noise if any."""
         return self._meas.copy()
 
     @property
     def state(self) -> np.ndarray:
-        """The true state (12)."""
+        """The true state (NX)."""
         return self.X[0].copy()
 
     def truth(self) -> Truth:
@@ -207,4 +208,4 @@ class Plant:
 
     def _measure(self) -> None:
         x = self.X[0]
-        self._meas = x.copy() if self._noise is None else x + self._noise * self._rng.standard_normal(12)
+        self._meas = x.copy() if self._noise is None else x + self._noise * self._rng.standard_normal(NX)

@@ -20,6 +20,7 @@ from numba import prange
 
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import parallel_loop
+from firmware_py.core.state import NX
 from firmware_py.core.trajectories import make_trajectory
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.faults import FaultSchedule, apply_due
@@ -42,7 +43,7 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
     for i in prange(n):
         cscr = scratch()
         pscr = dynamics.scratch()
-        xm = np.empty(12)
+        xm = np.empty(NX)
         for k in range(k0, k1):
             if not alive[i]:
                 break
@@ -50,10 +51,10 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
             apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
             ref = refs[k, which[i]]
             if noisy:
-                for j in range(12):
+                for j in range(NX):
                     xm[j] = X[i, j] + std[i, j] * noise[i, k - k0, j]
             else:
-                for j in range(12):
+                for j in range(NX):
                     xm[j] = X[i, j]
             core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
                          started, f_filt, timers, isolated, fdi, W_cmd, diag, cscr)
@@ -103,7 +104,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
     uniq = list(tables)
     which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
-    refs = np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1))   # (steps, distinct, 11)
+    refs = np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1))   # (steps, distinct, NREF)
 
     core = FlightCore.batch([c.core for c in cfgs], base.airframe, dt)
     cs = CoreState.new(n)
@@ -115,24 +116,24 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     faults = FaultSchedule([list(c.faults) for c in cfgs])
     stds = [c.noise_vector for c in cfgs]
     noisy = [i for i, s in enumerate(stds) if s is not None]
-    std = np.array([np.zeros(12) if s is None else s for s in stds])
+    std = np.array([np.zeros(NX) if s is None else s for s in stds])
     rngs = {i: np.random.default_rng(cfgs[i].noise_seed) for i in noisy}
     chunk = max(1, int(round(CHUNK_S * base.control_hz)))
 
     nlog = (steps + every - 1) // every
     # vehicle-major, so that each vehicle's samples are contiguous and its record is a view
-    log = [np.empty((n, nlog, width)) for width in (12, refs.shape[2], 4, 4, ND, 4)]
+    log = [np.empty((n, nlog, width)) for width in (NX, refs.shape[2], 4, 4, ND, 4)]
     alive = np.ones(n, dtype=np.bool_)
     k_end = np.full(n, steps, dtype=np.int64)
     why = np.zeros(n, dtype=np.int64)
     for k0 in range(0, steps, chunk):
         k1 = min(steps, k0 + chunk)
-        noise = np.zeros((0, 0, 12))
+        noise = np.zeros((0, 0, NX))
         if noisy:
-            # the Plant's draws: one standard_normal(12) per period, in order
-            noise = np.zeros((n, k1 - k0, 12))
+            # the Plant's draws: one standard_normal(NX) per period, in order
+            noise = np.zeros((n, k1 - k0, NX))
             for i in noisy:
-                noise[i] = rngs[i].standard_normal((k1 - k0, 12))
+                noise[i] = rngs[i].standard_normal((k1 - k0, NX))
         _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
              core.poly, cs.integ, cs.v_est, cs.e, cs.x_prev, cs.w_prev, cs.started, cs.f_filt,
              cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,

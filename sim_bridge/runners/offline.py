@@ -17,6 +17,8 @@ from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.flight_core import ND, CoreState, FlightCore
 from firmware_py.core.jit import kernel
+from firmware_py.core.reference import NREF, REF_PSI, REF_X, REF_Y, REF_Z
+from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_X, X_Y, X_Z
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.frames import Home
 from firmware_py.mavlink.params import ParamTable
@@ -54,7 +56,7 @@ class SimConfig:
     start: tuple | None = None                # (x, y, z, psi) initial pose; None: ref start
     home: Home = field(default_factory=Home)
     # Sensor noise (plant.noise_std groups pos, vel, att, rate; SI std), drawn as the Plant
-    # draws it: one standard_normal(12) per period from default_rng(noise_seed). A fault-free
+    # draws it: one standard_normal(NX) per period from default_rng(noise_seed). A fault-free
     # twin gets the same draws, so the two differ by the fault alone.
     noise: tuple = (0.0, 0.0, 0.0, 0.0)
     noise_seed: int = 0
@@ -77,7 +79,7 @@ class SimConfig:
 
     @property
     def noise_vector(self) -> np.ndarray | None:
-        """Per-component std (12), or None without noise."""
+        """Per-component std (NX), or None without noise."""
         std = noise_std(*self.noise)
         return std if np.any(std > 0) else None
 
@@ -91,8 +93,8 @@ class FlightRecord:
     """What a flight produced, sampled at log_hz. Vehicle 0 is the flight asked for."""
     config: SimConfig
     t: np.ndarray            # (T,)
-    x: np.ndarray            # (T, N, 12) true state
-    ref: np.ndarray          # (T, N, 11)
+    x: np.ndarray            # (T, N, NX) true state
+    ref: np.ndarray          # (T, N, NREF)
     w_cmd: np.ndarray        # (T, N, 4) rotor commands from the firmware
     w: np.ndarray            # (T, N, 4) actual rotor speeds
     diag: np.ndarray         # (T, N, ND) firmware diagnostics
@@ -110,10 +112,10 @@ class FlightRecord:
 
 def initial_state(ref0: np.ndarray) -> np.ndarray:
     """Resting on the ground below the reference's start."""
-    x = np.zeros(12)
-    x[0], x[2] = ref0[0], ref0[1]
-    x[4] = 0.0
-    x[10] = ref0[9]
+    x = np.zeros(NX)
+    x[X_X], x[X_Y] = ref0[REF_X], ref0[REF_Y]
+    x[X_Z] = 0.0
+    x[X_PSI] = ref0[REF_PSI]
     return x
 
 
@@ -127,7 +129,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
     every = int(round(cfg.control_hz / cfg.log_hz))
     traj = make_trajectory(cfg.trajectory, **dict(cfg.trajectory_params))
     t_all = np.arange(steps) * dt
-    ref_all = traj(t_all)                                   # (steps, 11)
+    ref_all = traj(t_all)                                   # (steps, NREF)
     core = FlightCore(cfg.core, cfg.airframe, dt)
     cstate = CoreState.new(n)
     af = cfg.airframe.vector()
@@ -142,7 +144,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
 
     nlog = (steps + every - 1) // every
     log_t = np.empty(nlog)
-    log_x = np.empty((nlog, n, 12))
+    log_x = np.empty((nlog, n, NX))
     log_ref = np.empty((nlog, n, ref_all.shape[1]))
     log_wc = np.empty((nlog, n, 4))
     log_w = np.empty((nlog, n, 4))
@@ -156,7 +158,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         t = k * dt
         faults.apply(t, W)
         REF[:] = ref_all[k]
-        core.step(cstate, X if std is None else X + std * rng.standard_normal(12), REF, t, W_cmd, diag)
+        core.step(cstate, X if std is None else X + std * rng.standard_normal(NX), REF, t, W_cmd, diag)
         if k % every == 0:
             log_t[li] = t
             log_x[li] = X
@@ -191,12 +193,13 @@ def failure_code(x, ref, status, diverge_angle, diverge_pos):
     """The one divergence rule, compiled for the batch simulator's loop: FAIL_* (0: fly on)."""
     if status == CRASHED:
         return FAIL_CRASHED
-    for j in range(12):
+    for j in range(NX):
         if not math.isfinite(x[j]):
             return FAIL_NON_FINITE
-    if abs(x[6]) > diverge_angle or abs(x[8]) > diverge_angle:
+    if abs(x[X_PHI]) > diverge_angle or abs(x[X_THETA]) > diverge_angle:
         return FAIL_ATTITUDE
-    if math.hypot(math.hypot(x[0] - ref[0], x[2] - ref[1]), x[4] - ref[2]) > diverge_pos:
+    if math.hypot(math.hypot(x[X_X] - ref[REF_X], x[X_Y] - ref[REF_Y]),
+                  x[X_Z] - ref[REF_Z]) > diverge_pos:
         return FAIL_POSITION
     return FAIL_NONE
 
@@ -243,14 +246,14 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
     every = int(round(cfg.control_hz / cfg.log_hz))
     nlog = (steps + every - 1) // every
     log_t = np.empty(nlog)
-    log_x = np.empty((nlog, n, 12))
-    log_ref = np.empty((nlog, n, 11))
+    log_x = np.empty((nlog, n, NX))
+    log_ref = np.empty((nlog, n, NREF))
     log_wc = np.empty((nlog, n, 4))
     log_w = np.empty((nlog, n, 4))
     log_d = np.empty((nlog, n, ND))
     log_eff = np.empty((nlog, n, 4))
-    X = np.empty((n, 12))
-    REF = np.empty((n, 11))
+    X = np.empty((n, NX))
+    REF = np.empty((n, NREF))
     status = np.empty(n, dtype=np.int64)
     completed, reason, k_end, li = True, "duration reached", steps, 0
     for k in range(steps):
@@ -285,7 +288,7 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
 
 def initial_state_at(start) -> np.ndarray:
     """Resting pose (x, y, z, psi) as a state; None: the origin."""
-    x = np.zeros(12)
+    x = np.zeros(NX)
     if start is not None:
-        x[0], x[2], x[4], x[10] = start
+        x[X_X], x[X_Y], x[X_Z], x[X_PSI] = start
     return x

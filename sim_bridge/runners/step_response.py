@@ -18,6 +18,7 @@ from firmware_py.core.allocation import allocate
 from firmware_py.core.config import CoreConfig
 from firmware_py.core.jit import parallel_loop
 from firmware_py.core.smc import smc_controls
+from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_Z
 from sim_bridge.plant import dynamics
 
 STEP = (1.0, 0.3, 0.3, 0.3)      # z [m], phi, theta, psi [rad]
@@ -35,7 +36,7 @@ def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, ST
         cp = CP[i]
         pscr = dynamics.scratch()
         X[i, :] = 0.0
-        X[i, 4] = HOVER_Z
+        X[i, X_Z] = HOVER_Z
         for j in range(4):
             W[i, j] = hover_w
             Wc[i, j] = hover_w
@@ -52,10 +53,10 @@ def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, ST
             for j in range(3):
                 att[j] = amp[j + 1] if on else 0.0
             x = X[i]
-            out[i, k, 0] = x[4]
-            out[i, k, 1] = x[6]
-            out[i, k, 2] = x[8]
-            out[i, k, 3] = x[10]
+            out[i, k, 0] = x[X_Z]
+            out[i, k, 1] = x[X_PHI]
+            out[i, k, 2] = x[X_THETA]
+            out[i, k, 3] = x[X_PSI]
             smc_controls(x, zref, att, integ, cp, af, dt, True, u, s)
             allocate(u, gains, af, w)
             for j in range(4):
@@ -79,7 +80,7 @@ def step_responses(cps: np.ndarray, airframe: Airframe, duration_s: float = 5.0,
     out = np.zeros((nv, n, 4))
     if nv:
         _fly(cps, airframe.vector(), airframe.hover_omega, n, dt, t_step, amp, int(substeps),
-             np.zeros((nv, 12)), np.zeros((nv, 4)), np.zeros((nv, 4)), np.ones((nv, 4)),
+             np.zeros((nv, NX)), np.zeros((nv, 4)), np.zeros((nv, 4)), np.ones((nv, 4)),
              np.zeros((nv, 4), np.bool_), np.zeros((nv, 4)), np.zeros(nv, np.int64), out)
     return t, ref, out
 
