@@ -14,7 +14,8 @@ rates it integrates (phi', theta', psi'); the wire carries them as body rates.
 Global positions come from a configurable home on a flat earth (equirectangular,
 WGS-84 equatorial radius): millimetre-exact over the few hundred metres flown.
 
-State vector x (12): [x, x', y, y', z, z', phi, phi', theta, theta', psi, psi'].
+State vector x (NX = 12): [x, x', y, y', z, z', phi, phi', theta, theta', psi, psi'] (indices:
+firmware_py/core/state.py).
 """
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
+from firmware_py.core.state import (NX, X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_VX, X_VY, X_VZ, X_X,
+                                    X_Y, X_Z)
 
 R_EARTH_M = 6378137.0
 
@@ -104,20 +108,25 @@ class NedState(NamedTuple):
 
 
 def state_to_ned(x) -> NedState:
-    """Paper state (12) -> NedState."""
+    """Paper state (NX) -> NedState."""
     return NedState(
-        pos=(float(x[2]), float(x[0]), -float(x[4])),
-        vel=(float(x[3]), float(x[1]), -float(x[5])),
-        euler=euler_to_ned(float(x[6]), float(x[8]), float(x[10])),
-        rates=(float(x[7]), -float(x[9]), -float(x[11])))
+        pos=(float(x[X_Y]), float(x[X_X]), -float(x[X_Z])),
+        vel=(float(x[X_VY]), float(x[X_VX]), -float(x[X_VZ])),
+        euler=euler_to_ned(float(x[X_PHI]), float(x[X_THETA]), float(x[X_PSI])),
+        rates=(float(x[X_P]), -float(x[X_Q]), -float(x[X_R])))
 
 
 def state_from_ned(s: NedState, psi_near: float | None = None) -> np.ndarray:
-    """NedState -> paper state (12). psi is unwrapped to the branch nearest psi_near."""
+    """NedState -> paper state (NX). psi is unwrapped to the branch nearest psi_near."""
     phi, theta, psi = euler_from_ned(*s.euler)
     if psi_near is not None and math.isfinite(psi_near):
         psi = psi_near + wrap_pi(psi - psi_near)
     n, e, d = s.pos
     vn, ve, vd = s.vel
     p, q, r = s.rates
-    return np.array([e, ve, n, vn, -d, -vd, phi, p, theta, -q, psi, -r], dtype=float)
+    x = np.empty(NX)
+    x[X_X], x[X_Y], x[X_Z] = e, n, -d
+    x[X_VX], x[X_VY], x[X_VZ] = ve, vn, -vd
+    x[X_PHI], x[X_THETA], x[X_PSI] = phi, theta, psi
+    x[X_P], x[X_Q], x[X_R] = p, -q, -r
+    return x

@@ -34,6 +34,7 @@ import numpy as np
 
 from firmware_py import commander
 from firmware_py.airframe import Airframe
+from firmware_py.core.state import X_PSI
 from firmware_py.frames import Home
 from firmware_py.mavlink import hil, modes, telemetry
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
@@ -211,7 +212,7 @@ class AutopilotNode:
         self._finish_period()
         v = self.vehicle
         try:
-            fast = hil.decode_odometry(data, None if v.x is None else float(v.x[10]))
+            fast = hil.decode_odometry(data, None if v.x is None else float(v.x[X_PSI]))
         except ValueError:
             self.stats["bad_states"] += 1
             return
@@ -241,7 +242,7 @@ class AutopilotNode:
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 try:
-                    x = hil.state_from_odometry(msg, None if v.x is None else float(v.x[10]))
+                    x = hil.state_from_odometry(msg, None if v.x is None else float(v.x[X_PSI]))
                 except ValueError:
                     self.stats["bad_states"] += 1
                     continue

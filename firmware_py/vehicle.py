@@ -28,7 +28,10 @@ import numpy as np
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.config import CoreConfig
+from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
+from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VZ, REF_X, REF_Y, REF_Z
+from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VZ, X_X, X_Y, X_Z
 from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.mission import MissionItem
@@ -97,17 +100,17 @@ class Vehicle:
         self._fault_reported = False
         self._isolated_reported = np.zeros(4, dtype=bool)
         self._takeoff_alt = cfg.nav.takeoff_alt_m
-        self._ref = np.zeros(11)
+        self._ref = np.zeros(NREF)
         self._w = np.zeros(4)
         self._diag = np.zeros((1, ND))
-        self._X = np.zeros((1, 12))
-        self._REF = np.zeros((1, 11))
+        self._X = np.zeros((1, NX))
+        self._REF = np.zeros((1, NREF))
         self._W = np.zeros((1, 4))
         self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
 
     # ---- the control period -------------------------------------------------
     def control(self, t: float, x: np.ndarray) -> np.ndarray:
-        """One control period at time t on measured state x (12): rotor commands (4, rad/s)."""
+        """One control period at time t on measured state x (NX): rotor commands (4, rad/s)."""
         self.t, self.x = float(t), x
         self.plant_ok = True
         if not self.armed:
@@ -129,7 +132,7 @@ class Vehicle:
 
     def warm_up(self) -> None:
         """Run the compiled core once on a scratch state (loading its cache takes ~0.5 s)."""
-        self.core.step(CoreState.new(1), np.zeros((1, 12)), np.zeros((1, 11)), 0.0,
+        self.core.step(CoreState.new(1), np.zeros((1, NX)), np.zeros((1, NREF)), 0.0,
                        np.zeros((1, 4)), np.zeros((1, ND)))
 
     def _progress(self, tau: float) -> None:
@@ -154,10 +157,10 @@ class Vehicle:
         return kind == "mission" and bool(self.plan) and self.plan[-1].kind in ("land", "rtl")
 
     def _landing_check(self, x: np.ndarray) -> None:
-        if x[4] > AIRBORNE_ALT:
+        if x[X_Z] > AIRBORNE_ALT:
             self._airborne = True
-        pressing_down = self._ref[2] < x[4] + 0.01 and self._lands(self._path_kind)
-        if self._airborne and pressing_down and x[4] < TOUCHDOWN_ALT and abs(x[5]) < TOUCHDOWN_SPEED:
+        pressing_down = self._ref[REF_Z] < x[X_Z] + 0.01 and self._lands(self._path_kind)
+        if self._airborne and pressing_down and x[X_Z] < TOUCHDOWN_ALT and abs(x[X_VZ]) < TOUCHDOWN_SPEED:
             self._touchdown_s += self.dt
             if self._touchdown_s >= TOUCHDOWN_HOLD_S:
                 self._text(aftc.MAV_SEVERITY_INFO, "Landing detected, disarmed")
@@ -168,8 +171,7 @@ class Vehicle:
             self._touchdown_s = 0.0
 
     def _fault_check(self) -> None:
-        fdi = self.cstate.fdi[0]
-        if fdi[0] <= 0.5:                       # nothing detected (isolation implies detection)
+        if self.cstate.fdi[0, DETECTED] <= 0.5:      # nothing detected (isolation implies detection)
             return
         iso = self.cstate.isolated[0]
         if self._fault_reported and iso.sum() == self._isolated_reported.sum():
@@ -215,9 +217,9 @@ class Vehicle:
         x = self.x
         if x is None or not self.plant_ok:
             return "no vehicle state (plant not running?)"
-        if abs(x[6]) > MAX_TILT_TO_ARM or abs(x[8]) > MAX_TILT_TO_ARM:
+        if abs(x[X_PHI]) > MAX_TILT_TO_ARM or abs(x[X_THETA]) > MAX_TILT_TO_ARM:
             return "vehicle not level"
-        if x[4] > MAX_ALT_TO_ARM:
+        if x[X_Z] > MAX_ALT_TO_ARM:
             return "not on the ground"
         if self.emergency:
             return self.emergency
@@ -229,7 +231,7 @@ class Vehicle:
     def disarm(self, force: bool = False) -> str | None:
         if not self.armed:
             return None
-        if not force and self.x is not None and self.x[4] > AIRBORNE_ALT:
+        if not force and self.x is not None and self.x[X_Z] > AIRBORNE_ALT:
             return "in the air (force to disarm)"
         self._disarm()
         return None
@@ -320,7 +322,7 @@ class Vehicle:
 
     def reference_position(self) -> np.ndarray:
         """Where the reference is now (the vehicle's position when disarmed)."""
-        return self._ref[:3].copy()
+        return self._ref[REF_POS].copy()
 
     def plant_lost(self) -> None:
         """The plant's state stopped arriving (shell's failsafe timer)."""
@@ -372,9 +374,9 @@ class Vehicle:
         self._next_reach = 0
 
     def _rest_row(self, x: np.ndarray) -> np.ndarray:
-        row = np.zeros(11)
-        row[0], row[1], row[2] = x[0], x[2], max(0.0, x[4])
-        row[9] = x[10]
+        row = np.zeros(NREF)
+        row[REF_X], row[REF_Y], row[REF_Z] = x[X_X], x[X_Y], max(0.0, x[X_Z])
+        row[REF_PSI] = x[X_PSI]
         return row
 
     def _text(self, severity: int, text: str) -> None:
@@ -389,8 +391,9 @@ class Vehicle:
     def landed_state(self) -> str:
         if not self.armed:
             return "on_ground"
-        if self._path_kind == "land" or (self._lands(self._path_kind) and self._ref[5] < -1e-3
-                                         and self._ref[2] < 0.2 + (self.x[4] if self.x is not None else 0)):
+        z = self.x[X_Z] if self.x is not None else 0
+        if self._path_kind == "land" or (self._lands(self._path_kind) and self._ref[REF_VZ] < -1e-3
+                                         and self._ref[REF_Z] < 0.2 + z):
             return "landing"
         if not self._airborne:
             return "takeoff"
@@ -400,7 +403,7 @@ class Vehicle:
     def system_status(self) -> str:
         if self.emergency:
             return "emergency"
-        if self.armed and self.cstate.fdi[0, 0] > 0.5:
+        if self.armed and self.cstate.fdi[0, DETECTED] > 0.5:
             return "critical"
         if self.x is None:
             return "boot"
@@ -412,7 +415,7 @@ class Vehicle:
         af = self.cfg.airframe
         n_items = len(self.items)
         mstate, _ = self.mission_state()
-        detected = bool(self.cstate.fdi[0, 0] > 0.5)
+        detected = bool(self.cstate.fdi[0, DETECTED] > 0.5)
         return VehicleSnapshot(
             time_s=self.t, x=None if self.x is None else self.x.copy(), ref=self._ref.copy(),
             att_desired=d[D_ATT:D_ATT + 3], u=d[D_U:D_U + 4], sliding=d[D_S:D_S + 4],
@@ -422,7 +425,7 @@ class Vehicle:
             loss_estimate=d[D_FFILT:D_FFILT + 4], loss_applied=d[D_FAPP:D_FAPP + 4],
             residual=d[D_INJ:D_INJ + 6], detected=detected,
             isolated_mask=int(sum(1 << j for j in range(4) if iso[j])),
-            detection_time_s=float(self.cstate.fdi[0, 1]) if detected else math.nan,
+            detection_time_s=float(self.cstate.fdi[0, T_DETECT]) if detected else math.nan,
             reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
             speed_mps=self.speed, load=0.0)

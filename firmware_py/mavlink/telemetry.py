@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_py.core.reference import REF_ACC, REF_POS, REF_PSI, REF_PSI_RATE, REF_VEL
+from firmware_py.core.state import NX, X_POS, X_PSI, X_R, X_VEL
 from firmware_py.frames import Home, NedState, euler_to_ned, quaternion_from_euler, state_to_ned
 
 from . import modes
@@ -88,8 +90,8 @@ class VehicleSnapshot:
     Arrays are not copied: hand over arrays the autopilot will not modify afterwards.
     """
     time_s: float                 # vehicle clock (simulated time in lockstep), since boot
-    x: np.ndarray | None          # (12) measured state, paper frame; None before the first state
-    ref: np.ndarray               # (11) [xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psid, psi_rate_d]
+    x: np.ndarray | None          # (NX) measured state, paper frame; None before the first state
+    ref: np.ndarray               # (NREF) [xd, yd, zd, vxd, vyd, vzd, axd, ayd, azd, psid, psi_rate_d]
     att_desired: np.ndarray       # (3) phi_d, theta_d, psi_d (paper frame)
     u: np.ndarray                 # (4) U1 thrust (N), U2..U4 torques (N m)
     sliding: np.ndarray           # (4) sliding variables z, phi, theta, psi
@@ -174,9 +176,13 @@ def _target_ned(ref: np.ndarray):
     has no function for references): positions and velocities with psi, psi', then the
     accelerations in the position slots.
     """
-    s = state_to_ned([ref[0], ref[3], ref[1], ref[4], ref[2], ref[5], 0, 0, 0, 0, ref[9], ref[10]])
-    a = state_to_ned([ref[6], 0, ref[7], 0, ref[8], 0, 0, 0, 0, 0, 0, 0]).pos
-    return s.pos, s.vel, a, s.euler[2], s.rates[2]
+    x = np.zeros(NX)
+    x[list(X_POS)], x[list(X_VEL)] = ref[REF_POS], ref[REF_VEL]
+    x[X_PSI], x[X_R] = ref[REF_PSI], ref[REF_PSI_RATE]
+    acc = np.zeros(NX)
+    acc[list(X_POS)] = ref[REF_ACC]
+    s = state_to_ned(x)
+    return s.pos, s.vel, state_to_ned(acc).pos, s.euler[2], s.rates[2]
 
 
 def _thrust(snap: VehicleSnapshot) -> float:

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_py.core.reference import NREF, REF_ACC, REF_POS, REF_PSI, REF_PSI_RATE, REF_VEL
 from firmware_py.frames import wrap_pi
 from firmware_py.nav.motion import Piece, Track, brake, curve_motion, profile
 from firmware_py.nav.plan import NavItem
@@ -62,17 +63,16 @@ YAW_RATE = 0.5           # rad/s
 YAW_ACCEL = 1.0          # rad/s²
 SAME_POINT_M = 1e-3      # consecutive points closer than this are one
 SHARP_TURN_DEG = 120.0   # a smooth leg stops at a waypoint where it turns more than this
-NREF = 11
 
 
 @dataclass(frozen=True, eq=False)
 class Path:
-    """Reference rows [x y z vx vy vz ax ay az psi psi_rate] (paper frame) over time since
-    the start. Before 0 it gives the start row, after `duration` the end point at rest."""
+    """Reference rows [x y z vx vy vz ax ay az psi psi_rate] (paper frame; core/reference.py) over
+    time since the start. Before 0 it gives the start row, after `duration` the end point at rest."""
     duration: float
     reached: tuple[tuple[int, float], ...]          # (mission seq, time the reference reaches it)
     _starts: list[float] = field(repr=False)        # interval k covers [starts[k], starts[k+1])
-    _coef: np.ndarray = field(repr=False)           # (K, 6, 11): row = sum_j coef[k, j] tau^j
+    _coef: np.ndarray = field(repr=False)           # (K, 6, NREF): row = sum_j coef[k, j] tau^j
     _final: np.ndarray = field(repr=False)
     _switch_t: list[float] = field(repr=False)      # item_at: _switch_seq[i] from _switch_t[i]
     _switch_seq: tuple[int, ...] = field(repr=False)
@@ -86,13 +86,13 @@ class Path:
         return np.dot((1.0, tau, t2, t2 * tau, t2 * t2, t2 * t2 * tau), self._coef[max(k, 0)])
 
     def refs(self, t) -> np.ndarray:
-        """Vectorised ref: (T,) -> (T, 11)."""
+        """Vectorised ref: (T,) -> (T, NREF)."""
         t = np.atleast_1d(np.asarray(t, float))
         starts = np.asarray(self._starts)
         k = np.clip(np.searchsorted(starts, t, "right") - 1, 0, None)
         tau = np.clip(t - starts[k], 0.0, None)
         out = np.zeros((t.size, NREF))
-        for j in range(5, -1, -1):       # Horner, one power at a time (no (T, 6, 11) temporary)
+        for j in range(5, -1, -1):       # Horner, one power at a time (no (T, 6, NREF) temporary)
             out = out * tau[:, None] + self._coef[k, j]
         out[t >= self.duration] = self._final
         return out
@@ -233,7 +233,7 @@ class _Builder:
         if row.shape != (NREF,) or not np.all(np.isfinite(row)):
             raise ValueError(f"start must be a finite reference row ({NREF},), got {row!r}")
         self.row, self.accel = row, _positive("accel", accel)
-        self.t, self.pos = 0.0, row[0:3].copy()
+        self.t, self.pos = 0.0, row[REF_POS].copy()
         self.moves: list[tuple[float, float, np.ndarray, object]] = []   # (t0, duration, nodes, motion)
         self.turns: list[tuple[float, float]] = []                       # (time, psi)
         self.yaw_of: dict[int, float] = {}                               # seq -> psi, turn when current
@@ -241,7 +241,7 @@ class _Builder:
         self.reached: dict[int, float] = {}
         self.done: dict[int, float] = {}
         self._new_leg()
-        piece = brake(row[3:6], row[6:9], _positive("decel", decel))
+        piece = brake(row[REF_VEL], row[REF_ACC], _positive("decel", decel))
         if piece is not None:
             self._track(Track.of([piece], self.pos))
 
@@ -349,14 +349,14 @@ class _Builder:
         coef = _row_coefficients(np.concatenate(coefs))
         coef.setflags(write=False)
         final = np.zeros(NREF)
-        final[0:3], final[9] = self.pos, yaw.end()[0]
+        final[REF_POS], final[REF_PSI] = self.pos, yaw.end()[0]
         return Path(float(self.t), tuple((s, float(self.reached[s])) for s in self.order),
                     np.concatenate(starts).tolist(), coef, final, switch_t, tuple(self.order))
 
     def _yaw_track(self) -> tuple[Track, float]:
         """Brake the start yaw rate, then the turns in time order, each after the last."""
-        pieces, psi, t = [], float(self.row[9]), 0.0
-        first = brake([self.row[10]], [0.0], YAW_ACCEL)
+        pieces, psi, t = [], float(self.row[REF_PSI]), 0.0
+        first = brake([self.row[REF_PSI_RATE]], [0.0], YAW_ACCEL)
         if first is not None:
             pieces.append(first)
             t = first.duration
@@ -373,7 +373,7 @@ class _Builder:
                            for pc in ramp]
                 t += sum(pc.duration for pc in ramp)
                 psi += turn
-        return Track.of(pieces, [self.row[9]]), t
+        return Track.of(pieces, [self.row[REF_PSI]]), t
 
 
 def _quintic(y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -388,11 +388,11 @@ def _quintic(y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, h: np.ndarray) -> n
 
 
 def _row_coefficients(c: np.ndarray) -> np.ndarray:
-    """(K, 6, 4) quintics of [x y z psi] -> (K, 6, 11) for the whole row (derivatives)."""
+    """(K, 6, 4) quintics of [x y z psi] -> (K, 6, NREF) for the whole row (derivatives)."""
     d1 = np.arange(1, 6)[:, None]
     d2 = (np.arange(2, 6) * np.arange(1, 5))[:, None]
     out = np.zeros((c.shape[0], 6, NREF))
-    out[:, :, 0:3], out[:, :, 9] = c[:, :, 0:3], c[:, :, 3]
-    out[:, :5, 3:6], out[:, :5, 10] = c[:, 1:, 0:3] * d1, c[:, 1:, 3] * d1[:, 0]
-    out[:, :4, 6:9] = c[:, 2:, 0:3] * d2
+    out[:, :, REF_POS], out[:, :, REF_PSI] = c[:, :, 0:3], c[:, :, 3]
+    out[:, :5, REF_VEL], out[:, :5, REF_PSI_RATE] = c[:, 1:, 0:3] * d1, c[:, 1:, 3] * d1[:, 0]
+    out[:, :4, REF_ACC] = c[:, 2:, 0:3] * d2
     return out

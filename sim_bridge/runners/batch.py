@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 from numba import prange
 
+from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import parallel_loop
 from firmware_py.core.state import NX
@@ -153,6 +154,6 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             status=status[i:i + 1].copy(), completed=bool(alive[i]),
             end_reason=failure_text(int(why[i]), c) or "duration reached",
             sim_time_s=k_end[i] * dt, wall_time_s=wall / n,
-            detected=cs.fdi[i:i + 1, 0] > 0.5, t_detect=cs.fdi[i:i + 1, 1].copy(),
+            detected=cs.fdi[i:i + 1, DETECTED] > 0.5, t_detect=cs.fdi[i:i + 1, T_DETECT].copy(),
             isolated=cs.isolated[i:i + 1].copy(), f_est_final=cs.f_filt[i:i + 1].copy()))
     return records

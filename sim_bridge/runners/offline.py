@@ -15,6 +15,7 @@ import numpy as np
 
 from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
+from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore
 from firmware_py.core.jit import kernel
 from firmware_py.core.reference import NREF, REF_PSI, REF_X, REF_Y, REF_Z
@@ -180,7 +181,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
         diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
         end_reason=reason, sim_time_s=k_end * dt, wall_time_s=time.perf_counter() - wall0,
-        detected=cstate.fdi[:, 0] > 0.5, t_detect=cstate.fdi[:, 1].copy(),
+        detected=cstate.fdi[:, DETECTED] > 0.5, t_detect=cstate.fdi[:, T_DETECT].copy(),
         isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
 
 
@@ -282,7 +283,8 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
         config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
         diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
         end_reason=reason, sim_time_s=k_end / cfg.control_hz, wall_time_s=time.perf_counter() - wall0,
-        detected=np.array([c.fdi[0, 0] > 0.5 for c in cs]), t_detect=np.array([c.fdi[0, 1] for c in cs]),
+        detected=np.array([c.fdi[0, DETECTED] > 0.5 for c in cs]),
+        t_detect=np.array([c.fdi[0, T_DETECT] for c in cs]),
         isolated=np.array([c.isolated[0] for c in cs]), f_est_final=np.array([c.f_filt[0] for c in cs]))
 
 
