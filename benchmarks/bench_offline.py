@@ -17,8 +17,11 @@ from firmware_py.core.allocation import allocate
 from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.fdi import fdi_update, loss_by_inversion
 from firmware_py.core.observer import injection, observer_update
+from firmware_py.core.observer import VEL
 from firmware_py.core.position_loop import desired_attitude
+from firmware_py.core.reference import NREF, REF_Z
 from firmware_py.core.smc import smc_controls
+from firmware_py.core.state import NX, X_Z
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.runners.offline import SimConfig, simulate
@@ -54,7 +57,7 @@ def _loop_control(x, ref, integ, cp, af, dt, n):
         att[0] = a
         att[1] = b
         att[2] = c
-        zr[0] = ref[2]
+        zr[0] = ref[REF_Z]
         smc_controls(x, zr, att, integ, cp, af, dt, True, u, s)
         allocate(u, g, af, w)
 
@@ -62,8 +65,8 @@ def _loop_control(x, ref, integ, cp, af, dt, n):
 @njit(cache=True)
 def _loop_observer(xp, x, w, v, e, cp, af, dt, n):
     ones = np.ones(4)
-    a0 = np.zeros(12)
-    a1 = np.zeros(12)
+    a0 = np.zeros(NX)
+    a1 = np.zeros(NX)
     inj = np.zeros(6)
     f = np.zeros(4)
     ff = np.zeros(4)
@@ -91,8 +94,8 @@ def main() -> None:
         print(f"{label}: best {best:.3f} s, median {med:.3f} s -> {100 / best:.0f}x real time (best), "
               f"{100 / med:.0f}x (median); {best / 50000 * 1e6:.1f} us per 2 ms control period")
     n = 100_000
-    X = np.zeros((1, 12))
-    X[0, 4] = 5
+    X = np.zeros((1, NX))
+    X[0, X_Z] = 5
     W = np.full((1, 4), af.hover_omega)
     args = (X, W, W.copy(), np.ones((1, 4)), np.zeros((1, 4), bool), np.zeros((1, 4)),
             np.zeros(1, dtype=np.int64), af.vector(), 0.002)
@@ -100,15 +103,16 @@ def main() -> None:
     best, _ = best_of(lambda: _loop_plant(*args, n))
     print(f"plant: {best / n * 1e6:.2f} us per control period (2 RK4 steps)")
     x = X[0].copy()
-    ref = np.zeros(11)
-    ref[2] = 5
+    ref = np.zeros(NREF)
+    ref[REF_Z] = 5
     cp = core.vector()
     _loop_control(x, ref, np.zeros(4), cp, af.vector(), 0.002, 10)
     best, _ = best_of(lambda: _loop_control(x, ref, np.zeros(4), cp, af.vector(), 0.002, n))
     print(f"controller (position loop + SMC + allocation): {best / n * 1e6:.2f} us per period")
     w = np.full(4, af.hover_omega)
-    _loop_observer(x.copy(), x, w, x[1::2].copy(), np.zeros(6), cp, af.vector(), 0.002, 10)
-    best, _ = best_of(lambda: _loop_observer(x.copy(), x, w, x[1::2].copy(), np.zeros(6), cp, af.vector(), 0.002, n))
+    v = x[list(VEL)]                                        # [vx, vy, vz, p, q, r]
+    _loop_observer(x.copy(), x, w, v.copy(), np.zeros(6), cp, af.vector(), 0.002, 10)
+    best, _ = best_of(lambda: _loop_observer(x.copy(), x, w, v.copy(), np.zeros(6), cp, af.vector(), 0.002, n))
     print(f"observer + FDI: {best / n * 1e6:.2f} us per period")
 
 

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from firmware_py.core.reference import REF_X, REF_Y, REF_Z
 from firmware_py.core.trajectories import Helix, Square
 from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
@@ -44,7 +45,7 @@ def helix_mission(home: Home = Home(), helix: Helix = Helix(), duration_s: float
     ref = helix(times)
     items = [_speed(0, speed)]
     for k, row in enumerate(ref):
-        items.append(_item(len(items), aftc.MAV_CMD_NAV_WAYPOINT, row[0], row[1], row[2], home))
+        items.append(_item(len(items), aftc.MAV_CMD_NAV_WAYPOINT, row[REF_X], row[REF_Y], row[REF_Z], home))
     return tuple(items)
 
 

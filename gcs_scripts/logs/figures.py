@@ -18,6 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from firmware_py.core.reference import REF_POS  # noqa: E402
+from firmware_py.core.state import X_ATT, X_POS  # noqa: E402
+
 FIGSIZE = (6.4, 4.0)
 DPI = 90
 MOTOR_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
@@ -73,13 +76,13 @@ def series_from_record(rec, vehicle: int = 0) -> FlightSeries:
     companion = vehicle == 0 and rec.x.shape[1] > 1
     desc = ", ".join(str(f) for f in faults) or "none"
     return FlightSeries(
-        t=rec.t.copy(), pos=x[:, [0, 2, 4]].copy(), pos_ref=rec.ref[:, vehicle, 0:3].copy(),
-        att=x[:, [6, 8, 10]].copy(), att_ref=d[:, D_ATT:D_ATT + 3].copy(),
+        t=rec.t.copy(), pos=x[:, X_POS].copy(), pos_ref=rec.ref[:, vehicle, REF_POS].copy(),
+        att=x[:, X_ATT].copy(), att_ref=d[:, D_ATT:D_ATT + 3].copy(),
         controls=d[:, D_U:D_U + 4].copy(), rotor_speeds=rec.w[:, vehicle].copy(),
         loss_est=d[:, D_FFILT:D_FFILT + 4].copy(), loss_true=1.0 - rec.eff_true[:, vehicle],
         fault_onsets=[(f.onset_s, f.motor, f.loss) for f in faults],
         label=f"{cfg.trajectory}, {cfg.core.reconfig} reconfiguration, faults: {desc}",
-        pos_fault_free=rec.x[:, 1, [0, 2, 4]].copy() if companion else None)
+        pos_fault_free=rec.x[:, 1, X_POS].copy() if companion else None)
 
 
 # --------------------------------------------------------------------------- helpers

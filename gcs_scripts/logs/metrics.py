@@ -9,6 +9,9 @@ import math
 import numpy as np
 from scipy import signal
 
+from firmware_py.core.reference import REF_POS
+from firmware_py.core.state import X_ATT, X_POS
+
 ATT_SETTLE_S = 5.0        # attitude errors are judged from this long after onset
 RIPPLE_CUTOFF_HZ = 2.0
 RIPPLE_SKIP_S = 1.0       # the step at onset itself is not ripple
@@ -119,13 +122,13 @@ def record_summary(rec) -> dict:
     x = rec.x[:, 0]
     faults = sorted(cfg.faults, key=lambda f: f.onset_s)
     onset = faults[0].onset_s if faults else None
-    pos = x[:, [0, 2, 4]]
+    pos = x[:, X_POS]
     iso = np.nonzero(rec.isolated[0])[0]
     isolated = int(np.argmax(np.where(rec.isolated[0], rec.f_est_final[0], -np.inf)) + 1) if iso.size else None
     first = faults[0] if faults else None
     filt = _filtered_estimate(rec)
     s = summarize(
-        t=rec.t, pos=pos, pos_ref=rec.ref[:, 0, 0:3], att=x[:, [6, 8, 10]],
+        t=rec.t, pos=pos, pos_ref=rec.ref[:, 0, REF_POS], att=x[:, X_ATT],
         att_ref=rec.diag[:, 0, D_ATT:D_ATT + 3], rotor_speeds=rec.w[:, 0], onset=onset,
         loss_est=filt, completed=rec.completed, sim_time_s=rec.sim_time_s,
         wall_time_s=rec.wall_time_s,
@@ -133,7 +136,7 @@ def record_summary(rec) -> dict:
         isolated_motor=isolated, final_loss=rec.f_est_final[0],
         faulty_motor=first.motor if first else None,
         true_loss=(first.loss if first and first.kind == "loe" else (1.0 if first else None)),
-        pos_fault_free=rec.x[:, 1][:, [0, 2, 4]] if rec.x.shape[1] > 1 else None,
+        pos_fault_free=rec.x[:, 1][:, X_POS] if rec.x.shape[1] > 1 else None,
         end_reason=rec.end_reason)
     s["scenario"] = {
         "trajectory": cfg.trajectory, "duration_s": cfg.duration_s,

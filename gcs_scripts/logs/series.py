@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py import frames
+from firmware_py.core.state import X_POS
 from gcs_scripts.logs.figures import FlightSeries
 
 _VEHICLE_TYPES_NOT = {6, 26, 27, 18}      # MAV_TYPE GCS, GIMBAL, ADSB, ONBOARD_CONTROLLER
@@ -286,7 +287,7 @@ def _paper_positions(a: np.ndarray) -> np.ndarray:
     for k, (n, e, d) in enumerate(a[:, :3]):
         x = frames.state_from_ned(frames.NedState((n, e, d), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                                   (0.0, 0.0, 0.0)))
-        out[k] = x[[0, 2, 4]]
+        out[k] = x[list(X_POS)]
     return out
 
 
