@@ -12,7 +12,7 @@ the firmware's memory; callers copy a state to branch it).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,8 +38,8 @@ D_FFILT = 25     # filtered loss estimate (what detection looks at), 4
 ND = 29
 
 
-@dataclass(frozen=True)
-class CoreState:
+class CoreState(NamedTuple):
+    """The core's memory of N vehicles, passed whole to the kernels (which read it by CS_*)."""
     integ: np.ndarray      # (N, 4) SMC integrals
     v_est: np.ndarray      # (N, 6) observer velocity estimates
     e: np.ndarray          # (N, 6) observer error
@@ -58,7 +58,14 @@ class CoreState:
                    np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, NFDI)))
 
     def copy(self) -> "CoreState":
-        return CoreState(*(getattr(self, f.name).copy() for f in fields(self)))
+        return CoreState(*(a.copy() for a in self))
+
+
+# Position of each array in a CoreState. A kernel reads them as cs[CS_INTEG], ..., never as
+# cs.integ or by unpacking: in a prange body numba drops writes made through those (jit.py).
+(CS_INTEG, CS_V_EST, CS_E, CS_X_PREV, CS_W_PREV, CS_STARTED, CS_F_FILT, CS_TIMERS, CS_ISOLATED,
+ CS_FDI) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
+                                         "f_filt", "timers", "isolated", "fdi"))
 
 
 @kernel
@@ -69,10 +76,19 @@ def scratch():
 
 
 @kernel
-def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev, started,
-                 f_filt, timers, isolated, fdi, W_out, diag, scr):
+def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     """One period of vehicle i: measured state x (NX) and reference ref (NREF) in, W_out[i] out.
-    The state arrays are the batch's (N, ...); cp is this vehicle's configuration vector."""
+    cs is the batch's CoreState (N, ...); cp is this vehicle's configuration vector."""
+    integ = cs[CS_INTEG]
+    v_est = cs[CS_V_EST]
+    e = cs[CS_E]
+    x_prev = cs[CS_X_PREV]
+    w_prev = cs[CS_W_PREV]
+    started = cs[CS_STARTED]
+    f_filt = cs[CS_F_FILT]
+    timers = cs[CS_TIMERS]
+    isolated = cs[CS_ISOLATED]
+    fdi = cs[CS_FDI]
     ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
     mode = int(cp[RECONF])
     # 1. observer
@@ -120,12 +136,10 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, integ, v_est, e, x_prev, w_prev
 
 
 @vehicle_loop
-def _core_step(X, REF, t, dt, CP, af, poly, integ, v_est, e, x_prev, w_prev, started,
-               f_filt, timers, isolated, fdi, W_out, diag):
+def _core_step(X, REF, t, dt, CP, af, poly, cs, W_out, diag):
     scr = scratch()
     for i in range(X.shape[0]):            # each vehicle its own gains and settings
-        core_vehicle(i, X[i], REF[i], t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
-                     started, f_filt, timers, isolated, fdi, W_out, diag, scr)
+        core_vehicle(i, X[i], REF[i], t, dt, CP[i], af, poly, cs, W_out, diag, scr)
 
 
 class FlightCore:
@@ -160,6 +174,6 @@ class FlightCore:
 
     def step(self, state: CoreState, X: np.ndarray, REF: np.ndarray, t: float,
              W_out: np.ndarray, diag: np.ndarray) -> None:
-        _core_step(X, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly, state.integ,
-                   state.v_est, state.e, state.x_prev, state.w_prev, state.started,
-                   state.f_filt, state.timers, state.isolated, state.fdi, W_out, diag)
+        # tuple(state): numba types a plain tuple of arrays in C, a NamedTuple in Python (~2 µs)
+        _core_step(X, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly,
+                   tuple(state), W_out, diag)

@@ -16,6 +16,16 @@ whole flight of one vehicle inlined, runs 2x faster than the same body in a plai
 one core too; why was not pinned down) and compiles in ~40 s the first time. Its OpenMP threads do not survive a fork: pools of processes that use them
 start their workers by forkserver (gcs_scripts/research/campaign.py).
 
+Arrays travel in tuples so that no kernel takes more than a dozen arguments (`CoreState`, a
+NamedTuple, whole; the batch loops' bundles). In a prange body numba (0.68) drops writes to an
+array taken from a tuple by attribute (`cs.integ`) or by unpacking (`a, b = t`) that nothing
+after them in the body reads: its dead-code elimination does not see that the array aliases an
+argument (numba issues 5872, 7135, 10338; the scratch tuples, written and read within a period,
+are safe). It does see it through a constant index, so the kernels a prange inlines read their
+state as `cs[CS_INTEG]`, and the parallel loops unpack their bundles before the prange. A NamedTuple argument
+costs ~2 µs a call to type (numba types it in Python, a plain tuple in C): the calls Python
+makes every period pass `tuple(state)`.
+
 Numba's disk cache keys each function on its own file only, so a loop that inlined a kernel
 from another file would run the old kernel after that file changed. The cache therefore lives
 in a directory named by a hash of every file the kernels are made of (`kernel_sources`): this

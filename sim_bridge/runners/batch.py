@@ -33,8 +33,7 @@ CHUNK_S = 2.0              # simulated time per call of the compiled loop (progr
 
 
 @parallel_loop
-def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, integ, v_est,
-         e, x_prev, w_prev, started, f_filt, timers, isolated, fdi, diag, f_onset, f_motor,
+def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, cs, diag, f_onset, f_motor,
          f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W, noise, std, substeps, crash_speed,
          crash_angle, diverge_angle, diverge_pos, alive, k_end, why,
          log_x, log_ref, log_wc, log_w, log_d, log_eff):
@@ -57,8 +56,7 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
             else:
                 for j in range(NX):
                     xm[j] = X[i, j]
-            core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
-                         started, f_filt, timers, isolated, fdi, W_cmd, diag, cscr)
+            core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, cs, W_cmd, diag, cscr)
             if k % every == 0:
                 li = k // every
                 log_x[i, li] = X[i]
@@ -136,8 +134,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             for i in noisy:
                 noise[i] = rngs[i].standard_normal((k1 - k0, NX))
         _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
-             core.poly, cs.integ, cs.v_est, cs.e, cs.x_prev, cs.w_prev, cs.started, cs.f_filt,
-             cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
+             core.poly, cs, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
              base.crash_angle_rad, base.diverge_angle_rad, base.diverge_pos_m, alive, k_end, why, *log)
         if progress:
             progress(k1 * dt, int(alive.sum()))
