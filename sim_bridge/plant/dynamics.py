@@ -75,11 +75,12 @@ def scratch():
 
 
 @kernel
-def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed,
-                 crash_angle, scr):
-    """Vehicle i of `step`'s arrays over dt (see `step`)."""
+def step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, physics, scr):
+    """Vehicle i of `step`'s arrays over dt (see `step`); physics = (dt, substeps, crash_speed,
+    crash_angle)."""
     if status[i] == CRASHED:
         return
+    dt, substeps, crash_speed, crash_angle = physics
     k1, k2, k3, k4, tmp, w = scr
     h = dt / substeps
     wmax = af[WMAX]
@@ -108,6 +109,6 @@ def step(X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed
     as a first-order lag (exact over each substep); a stuck rotor keeps STUCK_W.
     """
     scr = scratch()
+    physics = (dt, substeps, crash_speed, crash_angle)
     for i in range(X.shape[0]):
-        step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps, crash_speed,
-                     crash_angle, scr)
+        step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, physics, scr)

@@ -38,6 +38,7 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
          crash_angle, diverge_angle, diverge_pos, alive, k_end, why,
          log_x, log_ref, log_wc, log_w, log_d, log_eff):
     """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure."""
+    physics = (dt, substeps, crash_speed, crash_angle)
     n = X.shape[0]
     noisy = noise.shape[0] > 0
     for i in prange(n):
@@ -65,8 +66,7 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
                 log_w[i, li] = W[i]
                 log_d[i, li] = diag[i]
                 log_eff[i, li] = EFF[i]
-            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps,
-                                  crash_speed, crash_angle, pscr)
+            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, physics, pscr)
             if k % CHECK_EVERY == 0 or k == steps - 1:
                 code = failure_code(X[i], ref, status[i], diverge_angle, diverge_pos)
                 if code:

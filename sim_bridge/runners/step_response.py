@@ -32,6 +32,7 @@ def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, ST
 
     X, W, ... are (N, ...) arrays; each vehicle works on its own rows and scratch.
     """
+    physics = (dt, substeps, CRASH_SPEED, CRASH_ANGLE)
     for i in prange(CP.shape[0]):
         cp = CP[i]
         pscr = dynamics.scratch()
@@ -61,8 +62,7 @@ def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, ST
             allocate(u, gains, af, w)
             for j in range(4):
                 Wc[i, j] = w[j]
-            dynamics.step_vehicle(i, X, W, Wc, EFF, STUCK, STUCK_W, STATUS, af, dt, substeps,
-                                  CRASH_SPEED, CRASH_ANGLE, pscr)
+            dynamics.step_vehicle(i, X, W, Wc, EFF, STUCK, STUCK_W, STATUS, af, physics, pscr)
 
 
 def step_responses(cps: np.ndarray, airframe: Airframe, duration_s: float = 5.0, t_step: float = 1.0,
