@@ -33,11 +33,23 @@ CHUNK_S = 2.0              # simulated time per call of the compiled loop (progr
 
 
 @parallel_loop
-def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, cs, diag, f_onset, f_motor,
-         f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W, noise, std, substeps, crash_speed,
-         crash_angle, diverge_angle, diverge_pos, alive, k_end, why,
-         log_x, log_ref, log_wc, log_w, log_d, log_eff):
-    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure."""
+def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs):
+    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure.
+
+    The arrays come in tuples, unpacked here, outside the prange (jit.py), as simulate_batch
+    builds them: span (k0, k1, steps, every, dt); plant (X, W, W_cmd, status); core (CP, af,
+    poly, diag); cs the CoreState; faults FaultSchedule.arrays; draws (noise, std); limits
+    (substeps, crash_speed, crash_angle, diverge_angle, diverge_pos); outcome (alive, k_end,
+    why); logs (x, ref, w_cmd, w, diag, eff).
+    """
+    k0, k1, steps, every, dt = span
+    X, W, W_cmd, status = plant
+    CP, af, poly, diag = core
+    f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W = faults
+    noise, std = draws
+    substeps, crash_speed, crash_angle, diverge_angle, diverge_pos = limits
+    alive, k_end, why = outcome
+    log_x, log_ref, log_wc, log_w, log_d, log_eff = logs
     physics = (dt, substeps, crash_speed, crash_angle)
     n = X.shape[0]
     noisy = noise.shape[0] > 0
@@ -125,6 +137,8 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     alive = np.ones(n, dtype=np.bool_)
     k_end = np.full(n, steps, dtype=np.int64)
     why = np.zeros(n, dtype=np.int64)
+    limits = (base.physics_substeps, base.crash_speed_mps, base.crash_angle_rad, base.diverge_angle_rad,
+              base.diverge_pos_m)
     for k0 in range(0, steps, chunk):
         k1 = min(steps, k0 + chunk)
         noise = np.zeros((0, 0, NX))
@@ -133,9 +147,9 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             noise = np.zeros((n, k1 - k0, NX))
             for i in noisy:
                 noise[i] = rngs[i].standard_normal((k1 - k0, NX))
-        _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
-             core.poly, cs, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
-             base.crash_angle_rad, base.diverge_angle_rad, base.diverge_pos_m, alive, k_end, why, *log)
+        _fly((k0, k1, steps, every, dt), refs, which, (X, W, W_cmd, status),
+             (core._cp_for(n), core.af, core.poly, diag), cs, faults.arrays, (noise, std), limits,
+             (alive, k_end, why), tuple(log))
         if progress:
             progress(k1 * dt, int(alive.sum()))
         if not alive.any():
