@@ -87,6 +87,19 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
                     why[i] = code
 
 
+def _reference_tables(cfgs: Sequence[SimConfig], t_all: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """refs (steps, distinct, NREF) and which (N,): one reference table per distinct trajectory,
+    not per vehicle (a herd shares one); vehicle i flies refs[:, which[i]]."""
+    keys = [(c.trajectory, tuple(c.trajectory_params)) for c in cfgs]
+    tables: dict = {}
+    for k in keys:
+        if k not in tables:
+            tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
+    uniq = list(tables)
+    which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
+    return np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1)), which
+
+
 def simulate_batch(cfgs: Sequence[SimConfig],
                    progress: Callable[[float, int], None] | None = None) -> list[FlightRecord]:
     """One FlightRecord per config, as if each had been flown alone. progress(t, flying) is
@@ -106,16 +119,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     dt = 1.0 / base.control_hz
     steps = int(round(base.duration_s * base.control_hz))
     every = int(round(base.control_hz / base.log_hz))
-    t_all = np.arange(steps) * dt
-    # one reference table per distinct trajectory, not per vehicle (a herd shares one)
-    keys = [(c.trajectory, tuple(c.trajectory_params)) for c in cfgs]
-    tables: dict = {}
-    for k in keys:
-        if k not in tables:
-            tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
-    uniq = list(tables)
-    which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
-    refs = np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1))   # (steps, distinct, NREF)
+    refs, which = _reference_tables(cfgs, np.arange(steps) * dt)
 
     core = FlightCore.batch([c.core for c in cfgs], base.airframe, dt)
     cs = CoreState.new(n)
