@@ -27,11 +27,13 @@ CRASH_SPEED, CRASH_ANGLE = 3.0, 1.5
 
 
 @parallel_loop
-def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, X, W, Wc, EFF, STUCK, STUCK_W, STATUS, out):
+def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, plant, out):
     """Each vehicle i flies its whole step response; out[i, k] = (z, phi, theta, psi) at step k.
 
-    X, W, ... are (N, ...) arrays; each vehicle works on its own rows and scratch.
+    plant = (X, W, Wc, EFF, STUCK, STUCK_W, STATUS), (N, ...) arrays unpacked here, outside the
+    prange (jit.py); each vehicle works on its own rows and scratch.
     """
+    X, W, Wc, EFF, STUCK, STUCK_W, STATUS = plant
     physics = (dt, substeps, CRASH_SPEED, CRASH_ANGLE)
     for i in prange(CP.shape[0]):
         cp = CP[i]
@@ -79,9 +81,9 @@ def step_responses(cps: np.ndarray, airframe: Airframe, duration_s: float = 5.0,
     ref[t >= t_step] += amp
     out = np.zeros((nv, n, 4))
     if nv:
-        _fly(cps, airframe.vector(), airframe.hover_omega, n, dt, t_step, amp, int(substeps),
-             np.zeros((nv, NX)), np.zeros((nv, 4)), np.zeros((nv, 4)), np.ones((nv, 4)),
-             np.zeros((nv, 4), np.bool_), np.zeros((nv, 4)), np.zeros(nv, np.int64), out)
+        plant = (np.zeros((nv, NX)), np.zeros((nv, 4)), np.zeros((nv, 4)), np.ones((nv, 4)),
+                 np.zeros((nv, 4), np.bool_), np.zeros((nv, 4)), np.zeros(nv, np.int64))
+        _fly(cps, airframe.vector(), airframe.hover_omega, n, dt, t_step, amp, int(substeps), plant, out)
     return t, ref, out
 
 
