@@ -14,14 +14,13 @@ time isolates it; the first isolation is the detection. FDI runs only airborne.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from firmware_py.airframe import B, D, IX, IY, IZ, L, M
 from firmware_py.core.config import (FDI_DELAY, FDI_MINALT, FDI_PERSIST, FDI_TAU, FDI_THR, FMAX)
 from firmware_py.core.jit import kernel
-from firmware_py.core.state import X_PHI, X_PSI, X_THETA, X_Z
+from firmware_py.core.quad_model import attitude_trig
+from firmware_py.core.state import X_Z
 
 # Columns of the FDI state (`fdi_update`'s state, CoreState.fdi): detected (0 or 1), the time
 # of detection, the time airborne (FDI starts after cp[FDI_DELAY] of it).
@@ -36,12 +35,7 @@ OBSERVABLE_W2 = 100.0**2          # (rad/s)^2: below this a rotor's loss is not 
 
 @kernel
 def loss_by_inversion(inj, x, w, af, out):
-    sph = math.sin(x[X_PHI])
-    cph = math.cos(x[X_PHI])
-    sth = math.sin(x[X_THETA])
-    cth = math.cos(x[X_THETA])
-    sps = math.sin(x[X_PSI])
-    cps = math.cos(x[X_PSI])
+    sph, cph, sth, cth, sps, cps = attitude_trig(x)
     n0 = sps * sph + cps * sth * cph
     n1 = -cps * sph + sps * sth * cph
     n2 = cth * cph

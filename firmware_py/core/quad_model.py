@@ -23,6 +23,13 @@ from firmware_py.core.state import (NX, X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_
 
 
 @kernel
+def attitude_trig(x):
+    """(sin phi, cos phi, sin theta, cos theta, sin psi, cos psi) of state x."""
+    return (math.sin(x[X_PHI]), math.cos(x[X_PHI]), math.sin(x[X_THETA]), math.cos(x[X_THETA]),
+            math.sin(x[X_PSI]), math.cos(x[X_PSI]))
+
+
+@kernel
 def derivative(x, w, eff, af, out):
     """Xdot of one vehicle. w: rotor speeds (4,) rad/s, eff: 1 - loss per rotor (4,)."""
     # Effective Omega^2 per rotor: thrust T_i = b e_i w_i^2 (eq 8's terms), so that
@@ -33,12 +40,7 @@ def derivative(x, w, eff, af, out):
     q4 = eff[3] * w[3] * w[3]
     a = (q1 + q2 + q3 + q4) * af[BM]                         # U1 / m
     gam = w[0] - w[1] + w[2] - w[3]                          # eq (7), notes item 1
-    sph = math.sin(x[X_PHI])
-    cph = math.cos(x[X_PHI])
-    sth = math.sin(x[X_THETA])
-    cth = math.cos(x[X_THETA])
-    sps = math.sin(x[X_PSI])
-    cps = math.cos(x[X_PSI])
+    sph, cph, sth, cth, sps, cps = attitude_trig(x)
     p = x[X_P]
     q = x[X_Q]
     r = x[X_R]
