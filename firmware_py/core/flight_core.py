@@ -153,6 +153,8 @@ class FlightCore:
         self.CP = config.vector()[None, :]          # (1, NCP): broadcast to every vehicle
         self.af = airframe.vector()
         self.poly = config.poly_matrix()
+        self._state: CoreState | None = None        # the last state stepped, and its arrays
+        self._arrays: tuple = ()
 
     @classmethod
     def batch(cls, configs, airframe: Airframe, dt: float) -> "FlightCore":
@@ -174,6 +176,9 @@ class FlightCore:
 
     def step(self, state: CoreState, X: np.ndarray, REF: np.ndarray, t: float,
              W_out: np.ndarray, diag: np.ndarray) -> None:
-        # tuple(state): numba types a plain tuple of arrays in C, a NamedTuple in Python (~2 µs)
+        # A plain tuple of the arrays: numba types one in C, a NamedTuple in Python (~2 µs a call);
+        # made once per state (tuple() costs ~0.2 µs, a tenth of a period's dispatch)
+        if state is not self._state:
+            self._state, self._arrays = state, tuple(state)
         _core_step(X, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly,
-                   tuple(state), W_out, diag)
+                   self._arrays, W_out, diag)
