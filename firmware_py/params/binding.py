@@ -23,12 +23,12 @@ def _uniform(values: Sequence[float], what: str) -> float:
 
 
 def _gain_values(gains: SmcGains) -> dict[str, Value]:
-    c, k, ki, phi, imax = gains.c, gains.k, gains.ki, gains.phi, gains.integ_max
+    c, k, ki, phi, clamp = gains.c, gains.k, gains.ki, gains.phi, gains.integ_max
     return {"SMC_Z_C": c[0], "SMC_R_C": c[1], "SMC_P_C": c[2], "SMC_Y_C": c[3],
             "SMC_Z_K": k[0], "SMC_R_K": k[1], "SMC_P_K": k[2], "SMC_Y_K": k[3],
             "SMC_Z_KI": ki[0], "SMC_R_KI": ki[1], "SMC_P_KI": ki[2], "SMC_Y_KI": ki[3],
             "SMC_Z_PHI": phi[0], "SMC_R_PHI": phi[1], "SMC_P_PHI": phi[2], "SMC_Y_PHI": phi[3],
-            "SMC_Z_IMAX": imax[0], "SMC_R_IMAX": imax[1], "SMC_P_IMAX": imax[2], "SMC_Y_IMAX": imax[3]}
+            "SMC_Z_IMAX": clamp[0], "SMC_R_IMAX": clamp[1], "SMC_P_IMAX": clamp[2], "SMC_Y_IMAX": clamp[3]}
 
 
 def _core_values(config: CoreConfig) -> dict[str, Value]:

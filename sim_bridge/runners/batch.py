@@ -18,8 +18,10 @@ from dataclasses import replace
 import numpy as np
 from numba import prange
 
+from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import parallel_loop
+from firmware_py.core.state import NX
 from firmware_py.core.trajectories import make_trajectory
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.faults import FaultSchedule, apply_due
@@ -31,18 +33,30 @@ CHUNK_S = 2.0              # simulated time per call of the compiled loop (progr
 
 
 @parallel_loop
-def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, poly, integ, v_est,
-         e, x_prev, w_prev, started, f_filt, timers, isolated, fdi, diag, f_onset, f_motor,
-         f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W, noise, std, substeps, crash_speed,
-         crash_angle, diverge_angle, diverge_pos, alive, k_end, why,
-         log_x, log_ref, log_wc, log_w, log_d, log_eff):
-    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure."""
+def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs):
+    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure.
+
+    The arrays come in tuples, unpacked here, outside the prange (jit.py), as simulate_batch
+    builds them: span (k0, k1, steps, every, dt); plant (X, W, W_cmd, status); core (CP, af,
+    poly, diag); cs the CoreState; faults FaultSchedule.arrays; draws (noise, std); limits
+    (substeps, crash_speed, crash_angle, diverge_angle, diverge_pos); outcome (alive, k_end,
+    why); logs (x, ref, w_cmd, w, diag, eff).
+    """
+    k0, k1, steps, every, dt = span
+    X, W, W_cmd, status = plant
+    CP, af, poly, diag = core
+    f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W = faults
+    noise, std = draws
+    substeps, crash_speed, crash_angle, diverge_angle, diverge_pos = limits
+    alive, k_end, why = outcome
+    log_x, log_ref, log_wc, log_w, log_d, log_eff = logs
+    physics = (dt, substeps, crash_speed, crash_angle)
     n = X.shape[0]
     noisy = noise.shape[0] > 0
     for i in prange(n):
         cscr = scratch()
         pscr = dynamics.scratch()
-        xm = np.empty(12)
+        xm = np.empty(NX)
         for k in range(k0, k1):
             if not alive[i]:
                 break
@@ -50,13 +64,12 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
             apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
             ref = refs[k, which[i]]
             if noisy:
-                for j in range(12):
+                for j in range(NX):
                     xm[j] = X[i, j] + std[i, j] * noise[i, k - k0, j]
             else:
-                for j in range(12):
+                for j in range(NX):
                     xm[j] = X[i, j]
-            core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, integ, v_est, e, x_prev, w_prev,
-                         started, f_filt, timers, isolated, fdi, W_cmd, diag, cscr)
+            core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, cs, W_cmd, diag, cscr)
             if k % every == 0:
                 li = k // every
                 log_x[i, li] = X[i]
@@ -65,14 +78,26 @@ def _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, CP, af, pol
                 log_w[i, li] = W[i]
                 log_d[i, li] = diag[i]
                 log_eff[i, li] = EFF[i]
-            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, dt, substeps,
-                                  crash_speed, crash_angle, pscr)
+            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, physics, pscr)
             if k % CHECK_EVERY == 0 or k == steps - 1:
                 code = failure_code(X[i], ref, status[i], diverge_angle, diverge_pos)
                 if code:
                     alive[i] = False
                     k_end[i] = k + 1
                     why[i] = code
+
+
+def _reference_tables(cfgs: Sequence[SimConfig], t_all: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """refs (steps, distinct, NREF) and which (N,): one reference table per distinct trajectory,
+    not per vehicle (a herd shares one); vehicle i flies refs[:, which[i]]."""
+    keys = [(c.trajectory, tuple(c.trajectory_params)) for c in cfgs]
+    tables: dict = {}
+    for k in keys:
+        if k not in tables:
+            tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
+    uniq = list(tables)
+    which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
+    return np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1)), which
 
 
 def simulate_batch(cfgs: Sequence[SimConfig],
@@ -94,16 +119,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     dt = 1.0 / base.control_hz
     steps = int(round(base.duration_s * base.control_hz))
     every = int(round(base.control_hz / base.log_hz))
-    t_all = np.arange(steps) * dt
-    # one reference table per distinct trajectory, not per vehicle (a herd shares one)
-    keys = [(c.trajectory, tuple(c.trajectory_params)) for c in cfgs]
-    tables: dict = {}
-    for k in keys:
-        if k not in tables:
-            tables[k] = make_trajectory(k[0], **dict(k[1]))(t_all)
-    uniq = list(tables)
-    which = np.array([uniq.index(k) for k in keys], dtype=np.int64)
-    refs = np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1))   # (steps, distinct, 11)
+    refs, which = _reference_tables(cfgs, np.arange(steps) * dt)
 
     core = FlightCore.batch([c.core for c in cfgs], base.airframe, dt)
     cs = CoreState.new(n)
@@ -115,28 +131,29 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     faults = FaultSchedule([list(c.faults) for c in cfgs])
     stds = [c.noise_vector for c in cfgs]
     noisy = [i for i, s in enumerate(stds) if s is not None]
-    std = np.array([np.zeros(12) if s is None else s for s in stds])
+    std = np.array([np.zeros(NX) if s is None else s for s in stds])
     rngs = {i: np.random.default_rng(cfgs[i].noise_seed) for i in noisy}
     chunk = max(1, int(round(CHUNK_S * base.control_hz)))
 
     nlog = (steps + every - 1) // every
     # vehicle-major, so that each vehicle's samples are contiguous and its record is a view
-    log = [np.empty((n, nlog, width)) for width in (12, refs.shape[2], 4, 4, ND, 4)]
+    log = [np.empty((n, nlog, width)) for width in (NX, refs.shape[2], 4, 4, ND, 4)]
     alive = np.ones(n, dtype=np.bool_)
     k_end = np.full(n, steps, dtype=np.int64)
     why = np.zeros(n, dtype=np.int64)
+    limits = (base.physics_substeps, base.crash_speed_mps, base.crash_angle_rad, base.diverge_angle_rad,
+              base.diverge_pos_m)
     for k0 in range(0, steps, chunk):
         k1 = min(steps, k0 + chunk)
-        noise = np.zeros((0, 0, 12))
+        noise = np.zeros((0, 0, NX))
         if noisy:
-            # the Plant's draws: one standard_normal(12) per period, in order
-            noise = np.zeros((n, k1 - k0, 12))
+            # the Plant's draws: one standard_normal(NX) per period, in order
+            noise = np.zeros((n, k1 - k0, NX))
             for i in noisy:
-                noise[i] = rngs[i].standard_normal((k1 - k0, 12))
-        _fly(k0, k1, steps, every, dt, refs, which, X, W, W_cmd, status, core._cp_for(n), core.af,
-             core.poly, cs.integ, cs.v_est, cs.e, cs.x_prev, cs.w_prev, cs.started, cs.f_filt,
-             cs.timers, cs.isolated, cs.fdi, diag, *faults.arrays, noise, std, base.physics_substeps, base.crash_speed_mps,
-             base.crash_angle_rad, base.diverge_angle_rad, base.diverge_pos_m, alive, k_end, why, *log)
+                noise[i] = rngs[i].standard_normal((k1 - k0, NX))
+        _fly((k0, k1, steps, every, dt), refs, which, (X, W, W_cmd, status),
+             (core._cp_for(n), core.af, core.poly, diag), cs, faults.arrays, (noise, std), limits,
+             (alive, k_end, why), tuple(log))
         if progress:
             progress(k1 * dt, int(alive.sum()))
         if not alive.any():
@@ -152,6 +169,6 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             status=status[i:i + 1].copy(), completed=bool(alive[i]),
             end_reason=failure_text(int(why[i]), c) or "duration reached",
             sim_time_s=k_end[i] * dt, wall_time_s=wall / n,
-            detected=cs.fdi[i:i + 1, 0] > 0.5, t_detect=cs.fdi[i:i + 1, 1].copy(),
+            detected=cs.fdi[i:i + 1, DETECTED] > 0.5, t_detect=cs.fdi[i:i + 1, T_DETECT].copy(),
             isolated=cs.isolated[i:i + 1].copy(), f_est_final=cs.f_filt[i:i + 1].copy()))
     return records
