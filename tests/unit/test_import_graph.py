@@ -42,6 +42,8 @@ SHARED_FIRMWARE = (
     "firmware_py.errors",           # UserError, the one error a user's mistake raises
     "firmware_py.core.jit",         # how kernels are compiled and cached: the plant's are kernels too
     "firmware_py.core.quad_model",  # the paper's model (eqs 1-6), which the ideal plant integrates
+    "firmware_py.core.state",       # the names of the state vector's components: the HIL codec's,
+    "firmware_py.core.reference",   #   the plant's and telemetry's layout, no logic
 )
 RUNNERS = "sim_bridge.runners"      # the one place in sim_bridge that flies the autopilot's core
 
