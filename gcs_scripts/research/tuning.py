@@ -382,13 +382,14 @@ def plot_convergence(traces: list[Trace], path: Path, title: str) -> Path:
 
     @figures.styled
     def draw():
-        fig, ax = figures.new_figure()
+        fig, axes = figures.new_figure()
+        panel = axes[0, 0]
         for t in traces:
-            ax[0, 0].step(t.flights, t.best, where="post", label=f"{t.method} (best {t.best[-1]:.3f})")
-        ax[0, 0].set_xlabel("simulated flights (step responses)")
-        ax[0, 0].set_ylabel("best total fitness, eq (45) summed over z, φ, θ, ψ")
-        ax[0, 0].grid(alpha=0.3)
-        ax[0, 0].legend(loc="lower right")
+            panel.step(t.flights, t.best, where="post", label=f"{t.method} (best {t.best[-1]:.3f})")
+        panel.set_xlabel("simulated flights (step responses)")
+        panel.set_ylabel("best total fitness, eq (45) summed over z, φ, θ, ψ")
+        panel.grid(alpha=0.3)
+        panel.legend(loc="lower right")
         fig.suptitle(title, fontsize=9)
         return figures.save_figure(fig, path)
     return draw()
@@ -423,7 +424,7 @@ def compare(cfg: TuneConfig, result: TuneResult, esa_wall_s: float, gains_path: 
               run_random(obj, bounds, result.flights, cfg.seed)]
     best_all = max(float(t.best[-1]) for t in traces)
     rows = [[t.method, float(t.best[-1]), t.flights_to(0.95 * best_all), int(t.flights[-1]), t.wall_s,
-             ", ".join(f"{v:.3g}" for v in t.x[:4]), ", ".join(f"{v:.3g}" for v in t.x[4:])] for t in traces]
+             *(", ".join(f"{v:.3g}" for v in half) for half in np.split(t.x, [4]))] for t in traces]
     plot_convergence(traces, figure, f"ESA vs DE vs random search, {result.flights} flights each, seed {cfg.seed}")
     sets = [("tuned", str(gains_path)), ("table2", "table2"), ("default", "default")]
     fit = [[name, *(f := gains_fitness(load_gains(g), cfg.step)).tolist(), float(f.sum())] for name, g in sets]
