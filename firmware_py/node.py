@@ -8,10 +8,13 @@ Clocks:
 - vehicle time: the plant's timestamps in lockstep (a restarted plant's, whose clock
   starts again, offset to continue it), the loop's own schedule in real time. The
   controller, navigator and FDI run on it.
-- link time: advances by max(vehicle time elapsed, wall time elapsed), so telemetry
-  streams are paced in simulated time when a lockstep flight runs faster than real
-  time (a log gets its 50 Hz per simulated second) and still flow while the plant's
-  clock stands still (disarmed on the ground).
+- link time: paces the telemetry streams. In a lockstep flight (armed, plant there) it
+  is the vehicle time alone, its grids started afresh at the flight's first step, so
+  the streams sample the flight at the same simulated instants however fast or loaded
+  the machine (a report is the same to the last digit); a HEARTBEAT still goes out at
+  least every HEARTBEAT_FLOOR_S of wall time, for a ground station's link check. Else
+  it advances by max(vehicle time elapsed, wall time elapsed): streams flow while the
+  plant's clock stands still (disarmed on the ground) and in real time.
 - wall time: protocol timeouts and failsafes (a ground station answers and sends
   heartbeats in wall time, whatever the simulation's speed).
 
@@ -56,6 +59,7 @@ PLANT_ACK_TIMEOUT_S = 0.5
 PLANT_ACK_RETRIES = 3
 SERVICE_PERIOD_S = 0.01          # wall: how often the shell should call service() at least
 HOUSEKEEPING_S = 0.002           # wall: protocol timers, failsafes, events at most this often
+HEARTBEAT_FLOOR_S = 1.0          # wall: a HEARTBEAT at least this often when paced by the plant
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,8 @@ class AutopilotNode:
         self._wall0 = self._wall_last = wall_now
         self._link_now = 0.0
         self._sim_last = 0.0
+        self._sim_paced = False                  # link time = vehicle time (a lockstep flight)
+        self._heartbeat_wall = -math.inf
         self._unix0 = unix_now
         self.plant_addr: Addr | None = None
         self._last_state_wall: float | None = None
@@ -147,7 +153,13 @@ class AutopilotNode:
             d_sim = max(0.0, sim - self._sim_last)
             self._sim_last = sim
         self._wall_last = max(self._wall_last, wall)
-        self._link_now += max(d_wall, d_sim)
+        flying = self.cfg.lockstep and self.vehicle.armed and self.vehicle.plant_ok
+        if flying and d_sim > 0.0 and not self._sim_paced:
+            self._sim_paced = True
+            self.streams.regrid()          # every grid from this simulated instant
+        elif not flying:
+            self._sim_paced = False
+        self._link_now += d_sim if self._sim_paced else max(d_wall, d_sim)
 
     # ---- input: ground stations --------------------------------------------------
     def receive_gcs(self, link: Link, data: bytes, addr: Addr, wall: float) -> None:
@@ -427,11 +439,19 @@ class AutopilotNode:
             # the spec wants CURRENT_MODE on every change; a HEARTBEAT tells a GCS at once
             self._last_mode, self._last_armed_sent = self.vehicle.mode, self.vehicle.armed
             due = list(dict.fromkeys(due + ["CURRENT_MODE", "HEARTBEAT"]))
+        elif self._sim_paced and self._heartbeat_overdue(wall) and "HEARTBEAT" not in due:
+            due.append("HEARTBEAT")        # a lockstep flight slower than real time
+        if "HEARTBEAT" in due:
+            self._heartbeat_wall = wall
         if due:
             snap = self.vehicle.snapshot()
             for name in due:
                 for msg in telemetry.BUILDERS[name](snap):
                     self._broadcast(msg)
+
+    def _heartbeat_overdue(self, wall: float) -> bool:
+        since = wall - self._heartbeat_wall
+        return since >= HEARTBEAT_FLOOR_S and since >= self.streams.interval_us(aftc.MAVLINK_MSG_ID_HEARTBEAT) * 1e-6
 
     def _housekeeping(self, wall: float) -> None:
         now = wall
@@ -537,6 +557,6 @@ class AutopilotNode:
             if t is not None:
                 deadline = min(deadline, t)
         nxt = self.streams.next_deadline()
-        if nxt is not None:
+        if nxt is not None and not self._sim_paced:      # paced by the plant's states
             deadline = min(deadline, wall + max(0.0, nxt - self._link_now))
         return deadline

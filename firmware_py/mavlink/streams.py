@@ -164,6 +164,12 @@ class StreamScheduler:
                              default=math.inf)
         return out
 
+    def regrid(self) -> None:
+        """Every enabled message due at the next call, which anchors its grid afresh."""
+        for s in self._streams.values():
+            s.last, s.next = None, -math.inf
+        self._earliest = -math.inf
+
     def next_deadline(self) -> float | None:
         """Earliest deadline; -inf if a message is due at the next call, None if all are off."""
         return min((s.next for s in self._streams.values() if s.interval_s is not None), default=None)
