@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 
 
 def number(text: str) -> float:
@@ -15,20 +16,6 @@ def number(text: str) -> float:
     return v
 
 
-def positive(text: str) -> float:
-    v = number(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return v
-
-
-def non_negative(text: str) -> float:
-    v = number(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return v
-
-
 def integer(text: str) -> int:
     try:
         return int(text)
@@ -36,23 +23,19 @@ def integer(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
 
 
-def count(text: str) -> int:
-    """An integer >= 0."""
-    v = integer(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return v
+def checked(parse: Callable[[str], float], ok: Callable[[float], bool], message: str, name: str):
+    """An argparse type: parse, then refuse a value that is not ok with `message: 'text'`."""
+    def value(text: str):
+        v = parse(text)
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"{message}: {text!r}")
+        return v
+    value.__name__ = name
+    return value
 
 
-def positive_int(text: str) -> int:
-    v = count(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
-    return v
-
-
-def sysid(text: str) -> int:
-    v = count(text)
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"must be within 1..255: {text!r}")
-    return v
+positive = checked(number, lambda v: v > 0, "must be > 0", "positive")
+non_negative = checked(number, lambda v: v >= 0, "must be >= 0", "non_negative")
+count = checked(integer, lambda v: v >= 0, "must be >= 0", "count")              # an integer >= 0
+positive_int = checked(integer, lambda v: v >= 1, "must be >= 1", "positive_int")
+sysid = checked(integer, lambda v: 1 <= v <= 255, "must be within 1..255", "sysid")

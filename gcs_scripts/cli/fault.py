@@ -26,7 +26,7 @@ import math
 import sys
 import time
 
-from gcs_scripts.cli.arg_types import integer, number as _number, positive as _positive
+from gcs_scripts.cli.arg_types import checked, integer, number as _number, positive as _positive
 from gcs_scripts.cli.fly import LINK_LOST_S, VEHICLE_WAIT_S, VehicleLink, command_name, link_options
 
 KINDS = ("loe", "off", "stuck")
@@ -35,11 +35,7 @@ FALLBACK_AFTER_S = 1.0
 TIMEOUT_HELP = "wait at most S s for the vehicle (default 10)"
 
 
-def _motor(text: str) -> int:
-    v = integer(text)
-    if not 1 <= v <= 4:
-        raise argparse.ArgumentTypeError(f"motor must be 1-4: {text!r}")
-    return v
+_motor = checked(integer, lambda v: 1 <= v <= 4, "motor must be 1-4", "motor")
 
 
 def _loss(text: str) -> float:
@@ -51,18 +47,8 @@ def _loss(text: str) -> float:
     return v
 
 
-def _onset(text: str) -> float:
-    v = _number(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0 (simulated seconds): {text!r}")
-    return v
-
-
-def _delay(text: str) -> float:
-    v = _number(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0 (simulated seconds): {text!r}")
-    return v
+_onset = checked(_number, lambda v: v > 0, "must be > 0 (simulated seconds)", "onset")
+_delay = checked(_number, lambda v: v >= 0, "must be >= 0 (simulated seconds)", "delay")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

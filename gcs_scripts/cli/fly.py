@@ -39,7 +39,7 @@ import time
 from collections.abc import Callable
 
 from firmware_py.errors import UserError
-from gcs_scripts.cli.arg_types import number as _number, positive as _positive, sysid as _sysid
+from gcs_scripts.cli.arg_types import checked, number as _number, positive as _positive, sysid as _sysid
 from gcs_scripts.cli.mission import DEFAULT_CONNECT, FILE_OPTIONS, HELIX_OPTIONS, HOME_WAIT_S, SQUARE_OPTIONS
 
 VEHICLE_WAIT_S = 10.0        # the longest wait for a first heartbeat
@@ -446,11 +446,7 @@ class _Flight:
 
 # --- the command -------------------------------------------------------------------------------
 
-def _takeoff_alt(text: str) -> float:
-    v = _number(text)
-    if not 0.5 <= v <= 100.0:
-        raise argparse.ArgumentTypeError(f"must be within [0.5, 100] m: {text!r}")
-    return v
+_takeoff_alt = checked(_number, lambda v: 0.5 <= v <= 100.0, "must be within [0.5, 100] m", "takeoff_alt")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
