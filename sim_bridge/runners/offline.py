@@ -121,6 +121,46 @@ def initial_state(ref0: np.ndarray) -> np.ndarray:
     return x
 
 
+class _Log:
+    """The flight's samples, one row every `every` periods, for n vehicles side by side."""
+
+    def __init__(self, steps: int, every: int, n: int) -> None:
+        nlog = (steps + every - 1) // every
+        self.every, self.rows = every, 0
+        self.t = np.empty(nlog)
+        self.x = np.empty((nlog, n, NX))
+        self.ref = np.empty((nlog, n, NREF))
+        self.w_cmd = np.empty((nlog, n, 4))
+        self.w = np.empty((nlog, n, 4))
+        self.diag = np.empty((nlog, n, ND))
+        self.eff = np.empty((nlog, n, 4))
+
+    def put(self, i, x, ref, w_cmd, w, diag, eff) -> None:
+        """Vehicle i's sample (i = slice(None): all at once) into the current row."""
+        r = self.rows
+        self.x[r, i], self.ref[r, i], self.w_cmd[r, i] = x, ref, w_cmd
+        self.w[r, i], self.diag[r, i], self.eff[r, i] = w, diag, eff
+
+    def next_row(self, t: float) -> None:
+        self.t[self.rows] = t
+        self.rows += 1
+
+    def record(self, cfg: SimConfig, status: np.ndarray, completed: bool, reason: str, sim_time_s: float,
+               wall0: float, **fdi) -> FlightRecord:
+        sl = slice(0, self.rows)
+        return FlightRecord(
+            config=cfg, t=self.t[sl], x=self.x[sl], ref=self.ref[sl], w_cmd=self.w_cmd[sl], w=self.w[sl],
+            diag=self.diag[sl], eff_true=self.eff[sl], status=status.copy(), completed=completed,
+            end_reason=reason, sim_time_s=sim_time_s, wall_time_s=time.perf_counter() - wall0, **fdi)
+
+
+def _diverged(k: int, steps: int, X, REF, status, cfg: SimConfig) -> str:
+    """Why the flight (vehicle 0) has failed, checked every CHECK_EVERY periods and at the end."""
+    if k % CHECK_EVERY == 0 or k == steps - 1:
+        return failure(X[0], REF[0], status[0], cfg)
+    return ""
+
+
 def simulate(cfg: SimConfig) -> FlightRecord:
     if cfg.mission:
         return _simulate_vehicle(cfg)
@@ -144,46 +184,27 @@ def simulate(cfg: SimConfig) -> FlightRecord:
     faults = FaultSchedule([list(cfg.faults)] + [[] for _ in range(n - 1)])
     REF = np.empty((n, ref_all.shape[1]))
 
-    nlog = (steps + every - 1) // every
-    log_t = np.empty(nlog)
-    log_x = np.empty((nlog, n, NX))
-    log_ref = np.empty((nlog, n, ref_all.shape[1]))
-    log_wc = np.empty((nlog, n, 4))
-    log_w = np.empty((nlog, n, 4))
-    log_d = np.empty((nlog, n, ND))
-    log_eff = np.empty((nlog, n, 4))
-
+    log = _Log(steps, every, n)
     std = cfg.noise_vector
     rng = np.random.default_rng(cfg.noise_seed)
-    completed, reason, k_end, li = True, "duration reached", steps, 0
+    completed, reason, k_end = True, "duration reached", steps
     for k in range(steps):
         t = k * dt
         faults.apply(t, W)
         REF[:] = ref_all[k]
         core.step(cstate, X if std is None else X + std * rng.standard_normal(NX), REF, t, W_cmd, diag)
         if k % every == 0:
-            log_t[li] = t
-            log_x[li] = X
-            log_ref[li] = REF
-            log_wc[li] = W_cmd
-            log_w[li] = W
-            log_d[li] = diag
-            log_eff[li] = faults.eff
-            li += 1
+            log.put(slice(None), X, REF, W_cmd, W, diag, faults.eff)
+            log.next_row(t)
         dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
                       cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
-        if k % CHECK_EVERY == 0 or k == steps - 1:
-            why = failure(X[0], REF[0], status[0], cfg)
-            if why:
-                completed, reason, k_end = False, why, k + 1
-                break
-    sl = slice(0, li)
-    return FlightRecord(
-        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
-        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
-        end_reason=reason, sim_time_s=k_end * dt, wall_time_s=time.perf_counter() - wall0,
-        detected=cstate.fdi[:, DETECTED] > 0.5, t_detect=cstate.fdi[:, T_DETECT].copy(),
-        isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
+        why = _diverged(k, steps, X, REF, status, cfg)
+        if why:
+            completed, reason, k_end = False, why, k + 1
+            break
+    return log.record(cfg, status, completed, reason, k_end * dt, wall0,
+                      detected=cstate.fdi[:, DETECTED] > 0.5, t_detect=cstate.fdi[:, T_DETECT].copy(),
+                      isolated=cstate.isolated.copy(), f_est_final=cstate.f_filt.copy())
 
 
 # Why a flight ended early: failure_code's answers, failure's words.
@@ -246,47 +267,30 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
             raise ValueError(f"mission cannot be flown: {reason}")
     steps = int(round(cfg.duration_s * cfg.control_hz))
     every = int(round(cfg.control_hz / cfg.log_hz))
-    nlog = (steps + every - 1) // every
-    log_t = np.empty(nlog)
-    log_x = np.empty((nlog, n, NX))
-    log_ref = np.empty((nlog, n, NREF))
-    log_wc = np.empty((nlog, n, 4))
-    log_w = np.empty((nlog, n, 4))
-    log_d = np.empty((nlog, n, ND))
-    log_eff = np.empty((nlog, n, 4))
+    log = _Log(steps, every, n)
     X = np.empty((n, NX))
     REF = np.empty((n, NREF))
     status = np.empty(n, dtype=np.int64)
-    completed, reason, k_end, li = True, "duration reached", steps, 0
+    completed, reason, k_end = True, "duration reached", steps
     for k in range(steps):
         for i, (v, p) in enumerate(zip(vehicles, plants)):
             w = v.control(p.time_s, p.measured())
             if k % every == 0:
-                log_x[li, i] = p.X[0]
-                log_ref[li, i] = v._ref
-                log_wc[li, i] = w
-                log_w[li, i] = p.W[0]
-                log_d[li, i] = v._diag[0]
-                log_eff[li, i] = p.eff[0]
+                log.put(i, p.X[0], v._ref, w, p.W[0], v._diag[0], p.eff[0])
             p.step(w)
             X[i], REF[i], status[i] = p.X[0], v._ref, p.status[0]
         if k % every == 0:
-            log_t[li] = k / cfg.control_hz
-            li += 1
-        if k % CHECK_EVERY == 0 or k == steps - 1:
-            why = failure(X[0], REF[0], status[0], cfg)
-            if why:
-                completed, reason, k_end = False, why, k + 1
-                break
-    sl = slice(0, li)
+            log.next_row(k / cfg.control_hz)
+        why = _diverged(k, steps, X, REF, status, cfg)
+        if why:
+            completed, reason, k_end = False, why, k + 1
+            break
     cs = [v.cstate for v in vehicles]
-    return FlightRecord(
-        config=cfg, t=log_t[sl], x=log_x[sl], ref=log_ref[sl], w_cmd=log_wc[sl], w=log_w[sl],
-        diag=log_d[sl], eff_true=log_eff[sl], status=status.copy(), completed=completed,
-        end_reason=reason, sim_time_s=k_end / cfg.control_hz, wall_time_s=time.perf_counter() - wall0,
-        detected=np.array([c.fdi[0, DETECTED] > 0.5 for c in cs]),
-        t_detect=np.array([c.fdi[0, T_DETECT] for c in cs]),
-        isolated=np.array([c.isolated[0] for c in cs]), f_est_final=np.array([c.f_filt[0] for c in cs]))
+    return log.record(cfg, status, completed, reason, k_end / cfg.control_hz, wall0,
+                      detected=np.array([c.fdi[0, DETECTED] > 0.5 for c in cs]),
+                      t_detect=np.array([c.fdi[0, T_DETECT] for c in cs]),
+                      isolated=np.array([c.isolated[0] for c in cs]),
+                      f_est_final=np.array([c.f_filt[0] for c in cs]))
 
 
 def initial_state_at(start) -> np.ndarray:
