@@ -162,7 +162,8 @@ def _ground_contact6(s, w, eff, bp, crash_speed, crash_angle):
     if s[S_VZ] < 0.0:
         s[S_VZ] = 0.0
     thrust = _rotor_sums(w, eff, bp)[0]
-    if thrust * rotation(s)[8] <= bp[BP_MG]:
+    r33 = rotation(s)[8]                                     # cos(phi) cos(theta)
+    if thrust * r33 <= bp[BP_MG]:
         # Resting on its legs: the ground holds it level and still (yaw kept).
         s[S_VX] = 0.0
         s[S_VY] = 0.0
