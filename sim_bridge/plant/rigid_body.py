@@ -239,7 +239,7 @@ def step6(S, W, W_cmd, faults, status, bp, WIND, F_SPEC, dt, substeps, crash_spe
     """Advance N vehicles by dt with `substeps` RK4 steps, rotor commands held (ZOH).
 
     S (N,NS) state and W (N,4) actual rotor speeds are updated in place; status (N,) holds
-    AIRBORNE/LANDED/CRASHED (a crashed vehicle is frozen); faults = (EFF, STUCK, STUCK_W) as
+    AIRBORNE/LANDED/CRASHED (a crashed vehicle is frozen, F_SPEC too); faults = (EFF, STUCK, STUCK_W) as
     dynamics.step's; WIND (N,3) world air velocity; F_SPEC (N,3) receives the specific force
     at the CoM in body FLU at the end of the step. Commands are clipped to [0, omega_max];
     each rotor follows its command through its own first-order lag tau_i (exact over each

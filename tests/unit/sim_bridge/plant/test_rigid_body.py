@@ -409,3 +409,17 @@ def test_draw_scales_the_airframe():
     assert bp.rotor_reaction and not BodyParams.from_airframe(AF).rotor_reaction
     with pytest.raises(ValueError, match="b must be > 0"):
         BodyParams.from_airframe(AF, SimpleNamespace(b_scale=np.array([1.0, 0.0, 1.0, 1.0])))
+
+
+def test_ground_impact_and_tilted_touchdown_crash():
+    bp = BodyParams.from_airframe(AF).vector()
+    for x, crashed in ((_x12(X_Z=1.0), True),                       # 4.4 m/s > 3 m/s
+                       (_x12(X_Z=0.05), False),                     # 1 m/s: lands
+                       (_x12(X_Z=0.05, X_THETA=0.9), True)):        # tilted past 0.8 rad
+        S = rb.body_state_of(x)[None].copy()
+        W, W_cmd, faults, flag, WIND, F_SPEC = _plant_arrays()
+        for _ in range(1000):
+            _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+        assert (flag[0] == dynamics.CRASHED) == crashed
+        if not crashed:
+            assert flag[0] == dynamics.LANDED and S[0, S_PZ] == 0.0
