@@ -354,10 +354,10 @@ def test_payload_parallel_axes_by_hand():
     bp = BodyParams.from_airframe(AF).with_payload(0.2, (0.1, 0.0, -0.05))
     assert bp.mass_kg == pytest.approx(1.2)
     mu = 1.0 / 6.0
-    expected = np.array([[8.1e-3 + mu * 0.0025, 0.0, -mu * (0.1 * 0.05)],
+    ixz = -mu * 0.1 * -0.05                                  # -mu x z
+    expected = np.array([[8.1e-3 + mu * 0.0025, 0.0, ixz],
                          [0.0, 8.1e-3 + mu * 0.0125, 0.0],
-                         [-mu * (0.1 * 0.05), 0.0, 14.2e-3 + mu * 0.01]])
-    expected[0, 2] = expected[2, 0] = mu * 0.1 * 0.05        # -mu x z, with z < 0
+                         [ixz, 0.0, 14.2e-3 + mu * 0.01]])
     np.testing.assert_allclose(bp.inertia_kgm2, expected, rtol=1e-12)
     np.testing.assert_allclose(bp.inertia_kgm2[0], (8.516666666666667e-3, 0.0, 8.333333333333e-4),
                                rtol=1e-9)
