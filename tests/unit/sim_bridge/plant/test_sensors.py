@@ -11,9 +11,10 @@ from firmware_py.core.state import NX, X_PSI, X_Z
 from firmware_py.frames import Home
 from sim_bridge.plant import sensors as S
 from sim_bridge.plant.rng import STREAM_SENSORS, NormalBank, generator
-from sim_bridge.plant.sensor_index import (FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG,
-                                           MAX_NORMALS_PER_STEP, NOUT, NST, O_ACC, O_GYRO,
-                                           ST_ACC_B, ST_GPS_B, ST_GYRO_B)
+from sim_bridge.plant.sensor_index import (C_ACC_PHI, C_ACC_WALK, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG,
+                                           MAX_NORMALS_PER_STEP, NOUT, NST, O_ACC, O_FIELDS,
+                                           O_GPS_POS, O_GYRO, O_MAG, O_PALT_M, O_PRESS_HPA,
+                                           O_TEMP_C, ST_ACC_B, ST_GPS_B, ST_GYRO_B)
 
 DT = 0.002
 DT_US = 2000
@@ -84,7 +85,6 @@ def test_allan_deviation_with_bias_walk_shows_rate_random_walk():
 def test_gauss_markov_bias_is_bounded_by_its_correlation_time():
     """With tau = 300 s the accel bias's stationary sigma is K sqrt(tau/2) (discrete exact)."""
     c = S.coefficients(S.REALISTIC, DT)
-    from sim_bridge.plant.sensor_index import C_ACC_PHI, C_ACC_WALK
     phi, walk = c[C_ACC_PHI], c[C_ACC_WALK]
     p = S.REALISTIC
     assert walk / math.sqrt(1 - phi * phi) == pytest.approx(p.accel_bias_walk * math.sqrt(p.accel_bias_tau_s / 2),
@@ -167,7 +167,6 @@ def test_gps_error_and_baro_noise_statistics():
     st, out = np.zeros((n, NST)), np.zeros((n, NOUT))
     S.sensors_init(0, coef, st, bank.buf, bank.cur)
     x, f = np.zeros((n, NX)), np.tile([0, 0, G], (n, 1))
-    from sim_bridge.plant.sensor_index import O_GPS_POS, O_PRESS_HPA
     S.sensors_run(0, DT_US, 1, x, f, coef, st, out, bank.buf, bank.cur)
     baro = out[:, O_PRESS_HPA] * 100 - S.isa_pressure_pa(Home().alt_m)
     assert np.std(baro) == pytest.approx(1.0, rel=0.05)
@@ -198,9 +197,11 @@ def test_same_seed_same_noise_and_batch_equals_wrapper_bit_for_bit():
         bank.ensure(MAX_NORMALS_PER_STEP)
         S.sensors_run(k * DT_US, DT_US, 1, np.tile(x, (n, 1)), np.tile(f, (n, 1)), coef, st, out,
                       bank.buf, bank.cur)
-        assert np.array_equal(np.array(ra.gyro + ra.accel + ra.mag), out[vehicle, :9])
+        o = out[vehicle]
+        assert np.array_equal(ra.gyro + ra.accel + ra.mag,
+                              tuple(o[O_GYRO:O_GYRO + 3]) + tuple(o[O_ACC:O_ACC + 3]) + tuple(o[O_MAG:O_MAG + 3]))
         assert (ra.abs_pressure_hpa, ra.pressure_alt_m, ra.temperature_c, ra.fields_updated) == \
-            tuple(out[vehicle, 9:13].tolist()[:3]) + (int(out[vehicle, 12]),)
+            (o[O_PRESS_HPA], o[O_PALT_M], o[O_TEMP_C], int(o[O_FIELDS]))
         fa += a.due(k * DT_US)
         fb += b.due(k * DT_US)
     assert np.array_equal(a.st, st[vehicle]) and fa == fb and len(fa) == 7
