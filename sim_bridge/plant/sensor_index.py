@@ -27,17 +27,19 @@ FIELDS_IMU = FIELDS_ACCEL | FIELDS_GYRO
 NCOEF = 30
 
 # ---- state (one vector per vehicle) ----
-ST_GYRO_B = 0          # gyro bias, rad/s (3)
-ST_ACC_B = 3           # accelerometer bias, m/s^2 (3)
+ST_GYRO_B = 0          # gyro bias (Gauss-Markov, starts at 0), rad/s (3)
+ST_ACC_B = 3           # accelerometer bias (Gauss-Markov, starts at 0), m/s^2 (3)
 ST_MAG_B = 6           # magnetometer bias, gauss (3)
 ST_GPS_B = 9           # GPS position error, correlated part, m ENU (3)
 ST_BARO_DRIFT = 12     # barometer drift, Pa
 ST_NEXT_MAG = 13       # next sample times, µs (whole numbers held in float64)
 ST_NEXT_BARO = 14
 ST_NEXT_GPS = 15
-ST_GQ_HEAD = 16        # GPS latency queue: index of the oldest pending fix
-ST_GQ_COUNT = 17       # number of pending fixes
-ST_GQ = 18             # GQ_LEN fixes of GQ_ROW values: t (µs), position ENU (3), velocity ENU (3)
+ST_GYRO_T0 = 16        # gyro turn-on bias, constant, rad/s (3)
+ST_ACC_T0 = 19         # accelerometer turn-on bias, constant, m/s^2 (3)
+ST_GQ_HEAD = 22        # GPS latency queue: index of the oldest pending fix
+ST_GQ_COUNT = 23       # number of pending fixes
+ST_GQ = 24             # GQ_LEN fixes of GQ_ROW values: t (µs), position ENU (3), velocity ENU (3)
 GQ_LEN = 4
 GQ_ROW = 7
 GQ_T, GQ_POS, GQ_VEL = 0, 1, 4

@@ -4,8 +4,9 @@ Noise models (PX4's Gazebo plugins; docs/world_models.md has the sources):
 - white noise of density N sampled every dt: std N / sqrt(dt);
 - bias: first-order Gauss-Markov with correlation time tau driven by a random walk of
   density K, discretised exactly: b <- exp(-dt/tau) b + K sqrt(tau/2 (1 - exp(-2 dt/tau))) n
-  (tau = inf: the pure random walk b <- b + K sqrt(dt) n); IMU biases start at a turn-on
-  value drawn once, N(0, sigma_turn_on) per axis;
+  (tau = inf: the pure random walk b <- b + K sqrt(dt) n), starting at 0; the IMU adds a
+  constant turn-on bias drawn once, N(0, sigma_turn_on) per axis (as PX4's plugin: a
+  separate term, so it does not decay with tau);
 - barometer: ISA pressure of the altitude AMSL + white noise + a linear drift;
 - GPS: position + a Gauss-Markov error (stationary from the start, tau 60 s) + white noise,
   velocity + white noise; a fix is taken every 1/rate and delivered `latency` later.
@@ -45,7 +46,7 @@ from sim_bridge.plant.sensor_index import (
     C_MAG_WALK, FIELDS_BARO, FIELDS_IMU, FIELDS_MAG, GQ_LEN, GQ_POS, GQ_ROW, GQ_T, GQ_VEL,
     MAX_NORMALS_PER_STEP, N_BARO, N_GPS, N_IMU, N_INIT, N_MAG, NCOEF, NOUT, NST, O_ACC, O_FIELDS,
     O_GPS_DUE, O_GPS_POS, O_GPS_T, O_GPS_VEL, O_GYRO, O_MAG, O_PALT_M, O_PRESS_HPA, O_TEMP_C,
-    ST_ACC_B, ST_BARO_DRIFT, ST_GPS_B, ST_GQ, ST_GQ_COUNT, ST_GQ_HEAD, ST_GYRO_B, ST_MAG_B,
+    ST_ACC_B, ST_ACC_T0, ST_BARO_DRIFT, ST_GPS_B, ST_GQ, ST_GQ_COUNT, ST_GQ_HEAD, ST_GYRO_B, ST_GYRO_T0, ST_MAG_B,
     ST_NEXT_BARO, ST_NEXT_GPS, ST_NEXT_MAG)
 
 # International Standard Atmosphere, troposphere (ICAO Doc 7488).
@@ -214,8 +215,8 @@ def sensor_init(t0_usec, coef, st, nrm, cur):
         return -1
     st[:] = 0.0
     for k in range(3):
-        st[ST_GYRO_B + k] = coef[C_GYRO_TURN_ON] * nrm[cur + k]
-        st[ST_ACC_B + k] = coef[C_ACC_TURN_ON] * nrm[cur + 3 + k]
+        st[ST_GYRO_T0 + k] = coef[C_GYRO_TURN_ON] * nrm[cur + k]
+        st[ST_ACC_T0 + k] = coef[C_ACC_TURN_ON] * nrm[cur + 3 + k]
     st[ST_GPS_B] = coef[C_GPS_DRIFT_H] * nrm[cur + 6]
     st[ST_GPS_B + 1] = coef[C_GPS_DRIFT_H] * nrm[cur + 7]
     st[ST_GPS_B + 2] = coef[C_GPS_DRIFT_V] * nrm[cur + 8]
@@ -227,12 +228,12 @@ def sensor_init(t0_usec, coef, st, nrm, cur):
 
 @kernel
 def _imu(x, f_body, coef, st, out, nrm, cur):
-    out[O_GYRO] = x[X_P] + st[ST_GYRO_B] + coef[C_GYRO_STD] * nrm[cur]
-    out[O_GYRO + 1] = x[X_Q] + st[ST_GYRO_B + 1] + coef[C_GYRO_STD] * nrm[cur + 1]
-    out[O_GYRO + 2] = x[X_R] + st[ST_GYRO_B + 2] + coef[C_GYRO_STD] * nrm[cur + 2]
+    out[O_GYRO] = x[X_P] + st[ST_GYRO_T0] + st[ST_GYRO_B] + coef[C_GYRO_STD] * nrm[cur]
+    out[O_GYRO + 1] = x[X_Q] + st[ST_GYRO_T0 + 1] + st[ST_GYRO_B + 1] + coef[C_GYRO_STD] * nrm[cur + 1]
+    out[O_GYRO + 2] = x[X_R] + st[ST_GYRO_T0 + 2] + st[ST_GYRO_B + 2] + coef[C_GYRO_STD] * nrm[cur + 2]
     for k in range(3):
         st[ST_GYRO_B + k] = coef[C_GYRO_PHI] * st[ST_GYRO_B + k] + coef[C_GYRO_WALK] * nrm[cur + 3 + k]
-        out[O_ACC + k] = f_body[k] + st[ST_ACC_B + k] + coef[C_ACC_STD] * nrm[cur + 6 + k]
+        out[O_ACC + k] = f_body[k] + st[ST_ACC_T0 + k] + st[ST_ACC_B + k] + coef[C_ACC_STD] * nrm[cur + 6 + k]
         st[ST_ACC_B + k] = coef[C_ACC_PHI] * st[ST_ACC_B + k] + coef[C_ACC_WALK] * nrm[cur + 9 + k]
     return cur + N_IMU
 

@@ -192,6 +192,8 @@ def _g2(x):
     for k in range(4, 24):
         term *= x / k
         s += term
+        if term < 1e-17 * s:
+            break
     return math.exp(-x) * s
 
 

@@ -14,7 +14,8 @@ from sim_bridge.plant.rng import STREAM_SENSORS, NormalBank, generator
 from sim_bridge.plant.sensor_index import (C_ACC_PHI, C_ACC_WALK, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG,
                                            MAX_NORMALS_PER_STEP, NOUT, NST, O_ACC, O_FIELDS,
                                            O_GPS_POS, O_GYRO, O_MAG, O_PALT_M, O_PRESS_HPA,
-                                           O_TEMP_C, ST_ACC_B, ST_GPS_B, ST_GYRO_B)
+                                           O_TEMP_C, ST_ACC_B, ST_ACC_T0, ST_GPS_B, ST_GYRO_B,
+                                           ST_GYRO_T0)
 
 DT = 0.002
 DT_US = 2000
@@ -82,6 +83,17 @@ def test_allan_deviation_with_bias_walk_shows_rate_random_walk():
         assert 0.25 < slope < 0.75
 
 
+def test_realistic_defaults_gauss_markov_bias_stays_below_the_random_walk():
+    """PX4's correlation times (1000 s, 300 s): the same ADEV at 1 s, no more than the pure
+    random walk at 100 s (the turn-on bias is constant, it does not decay into a drift)."""
+    p = S.REALISTIC
+    rec = record_stationary(p, 600.0, 4)
+    for group, n_d, k_w in ((slice(0, 3), p.gyro_noise_density, p.gyro_bias_walk),
+                            (slice(3, 6), p.accel_noise_density, p.accel_bias_walk)):
+        assert adev_mean(rec, group, int(1.0 / DT)) == pytest.approx(math.sqrt(n_d ** 2 + k_w ** 2 / 3), rel=0.10)
+        assert adev_mean(rec, group, int(100.0 / DT)) < 1.3 * math.sqrt(n_d ** 2 / 100 + k_w ** 2 * 100 / 3)
+
+
 def test_gauss_markov_bias_is_bounded_by_its_correlation_time():
     """With tau = 300 s the accel bias's stationary sigma is K sqrt(tau/2) (discrete exact)."""
     c = S.coefficients(S.REALISTIC, DT)
@@ -97,11 +109,12 @@ def test_turn_on_bias_statistics_over_many_seeds():
     bank = NormalBank(3, n, STREAM_SENSORS, 16)
     st = np.zeros((n, NST))
     S.sensors_init(0, coef, st, bank.buf, bank.cur)
-    gyro = st[:, ST_GYRO_B:ST_GYRO_B + 3].ravel()
-    acc = st[:, ST_ACC_B:ST_ACC_B + 3].ravel()
+    gyro = st[:, ST_GYRO_T0:ST_GYRO_T0 + 3].ravel()
+    acc = st[:, ST_ACC_T0:ST_ACC_T0 + 3].ravel()
     assert np.std(gyro) == pytest.approx(S.REALISTIC.gyro_turn_on_bias, rel=0.03)
     assert np.std(acc) == pytest.approx(S.REALISTIC.accel_turn_on_bias, rel=0.03)
     assert abs(np.mean(gyro)) < 4 * S.REALISTIC.gyro_turn_on_bias / math.sqrt(gyro.size)
+    assert np.all(st[:, ST_GYRO_B:ST_GYRO_B + 3] == 0) and np.all(st[:, ST_ACC_B:ST_ACC_B + 3] == 0)
     gps = st[:, ST_GPS_B:ST_GPS_B + 3]
     assert np.std(gps[:, 0]) == pytest.approx(S.REALISTIC.gps_drift_h_m, rel=0.05)
 
