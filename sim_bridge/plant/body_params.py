@@ -33,7 +33,8 @@ BP_TX0 = 56
 BP_TY0 = 60
 BP_TZ0 = 64
 BP_HR0 = 68
-NBP = 72
+BP_KRD = 72     # rotor drag per unit rotor speed (N/(rad/s)/(m/s)), in-plane
+NBP = 73
 
 # Where each motor sits on an arm of length 1 (paper numbering) and how it spins.
 _ARMS = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -64,6 +65,11 @@ class BodyParams:
     gravity_mps2: float
     drag_center_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where lin drag acts
     rotor_reaction: bool = True         # the body feels -I_r dw/dt of each rotor
+    # Rotor drag (blade flapping and induced drag): each rotor pushes back on the in-plane
+    # air-relative velocity with c |w_i|. PX4's Gazebo iris value; Table I's kft alone is
+    # 5.6e-4 N/(m/s), which a 5 m/s wind barely feels (0.003 m/s^2), against ~0.07 N/(m/s)
+    # of rotor drag at hover speed, what makes a real quadrotor drift downwind.
+    rotor_drag: float = 8.06428e-5
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -72,12 +78,12 @@ class BodyParams:
                   "drag_center_m": (3,)}
         for key, shape in shapes.items():
             object.__setattr__(self, key, _arr(getattr(self, key), shape, key))
-        for key in ("mass_kg", "rotor_inertia_kgm2", "omega_max_rad_s", "gravity_mps2"):
+        for key in ("mass_kg", "rotor_inertia_kgm2", "omega_max_rad_s", "gravity_mps2", "rotor_drag"):
             object.__setattr__(self, key, float(getattr(self, key)))
         self._validate()
 
     def _validate(self) -> None:
-        for key in ("mass_kg", "rotor_inertia_kgm2", "omega_max_rad_s", "gravity_mps2",
+        for key in ("mass_kg", "rotor_inertia_kgm2", "omega_max_rad_s", "gravity_mps2", "rotor_drag",
                     "inertia_kgm2", "motor_pos_m", "spin", "b", "d", "tau_s", "lin_drag",
                     "ang_drag", "drag_center_m"):
             v = np.asarray(getattr(self, key))
@@ -89,7 +95,7 @@ class BodyParams:
             if np.any(np.asarray(v) <= 0):
                 raise ValueError(f"body {self.name}: {key} must be > 0, got {np.asarray(v).tolist()}")
         non_negative = {"tau_s": self.tau_s, "rotor_inertia_kgm2": self.rotor_inertia_kgm2,
-                        "lin_drag": self.lin_drag, "ang_drag": self.ang_drag,
+                        "lin_drag": self.lin_drag, "ang_drag": self.ang_drag, "rotor_drag": self.rotor_drag,
                         "gravity_mps2": self.gravity_mps2}
         for key, v in non_negative.items():
             if np.any(np.asarray(v) < 0):
@@ -164,6 +170,7 @@ class BodyParams:
         v[BP_KLX:BP_KLX + 3] = self.lin_drag
         v[BP_KAX:BP_KAX + 3] = self.ang_drag
         v[BP_CPX:BP_CPX + 3] = self.drag_center_m
+        v[BP_KRD] = self.rotor_drag
         pos = self.motor_pos_m
         for base, values in ((BP_B0, self.b), (BP_D0, self.d), (BP_SPIN0, self.spin),
                              (BP_TAU0, self.tau_s), (BP_RX0, pos[:, 0]), (BP_RY0, pos[:, 1]),

@@ -19,6 +19,11 @@ Choices:
   until something new is injected.
 - Sensor noise (optional, seeded) is added to the measured state only and drawn once
   per period, so a resent state carries the same measurement.
+- The world (world.py) picks the physics: the paper's model on X, or the 6-DOF rigid body
+  on its own state S (rigid_body.py), X then being S in the paper's layout (the yaw
+  continued, body rates in X_P..X_R) for every reader. The true airframe is drawn from the
+  world's uncertainty for this vehicle; the wind is the world's, sampled at each period's
+  start and held over it.
 """
 from __future__ import annotations
 
@@ -32,8 +37,11 @@ import numpy as np
 
 from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.core.state import NX, X_ATT, X_POS, X_PSI, X_RATE, X_VEL, X_X, X_Y, X_Z
-from sim_bridge.plant import dynamics
+from sim_bridge.plant import dynamics, rigid_body
+from sim_bridge.plant.body_state import S_PZ, S_VEL
 from sim_bridge.plant.faults import FAULT_KINDS, MotorFault
+from sim_bridge.plant.wind import Wind
+from sim_bridge.plant.world import PAPER, World
 
 # Paper-state indices of each noise group: X = [x x' y y' z z' phi phi' theta theta' psi psi'].
 NOISE_GROUPS = {"pos": X_POS, "vel": X_VEL, "att": X_ATT, "rate": X_RATE}
@@ -94,13 +102,16 @@ class Plant:
 
     def __init__(self, airframe: Airframe | None = None, *, x0=None, period_usec: int = 2000,
                  substeps: int = 2, faults: Iterable[MotorFault] = (), noise=None,
-                 noise_seed: int = 0, crash_speed_mps: float = 3.0, crash_angle_rad: float = 0.8):
+                 noise_seed: int = 0, crash_speed_mps: float = 3.0, crash_angle_rad: float = 0.8,
+                 world: World = PAPER, vehicle: int = 0):
         if int(period_usec) != period_usec or period_usec < 1:
             raise ValueError("period must be a whole number of microseconds >= 1")
         if int(substeps) != substeps or substeps < 1:
             raise ValueError("substeps must be an integer >= 1")
         self.airframe = airframe or load_airframe("pelican")
-        self._af = self.airframe.vector()
+        self.world = world
+        self.six_dof = world.plant == "6dof"
+        self._af = world.true_airframe(self.airframe, vehicle).vector()
         self.period_usec = int(period_usec)
         self.dt = self.period_usec / 1_000_000       # == 1 / rate, as offline's dt
         self.substeps = int(substeps)
@@ -108,6 +119,13 @@ class Plant:
         self.X = np.array([initial_state() if x0 is None else np.asarray(x0, float)])
         if self.X.shape != (1, NX) or not np.all(np.isfinite(self.X)):
             raise ValueError(f"initial state must be {NX} finite numbers")
+        if self.six_dof:
+            self.body = world.body(self.airframe, vehicle)
+            self._bp = self.body.vector()
+            self.S = rigid_body.body_state_of(self.X[0])[None].copy()
+            self.wind = np.zeros((1, 3))
+            self.specific_force = np.zeros((1, 3))
+        self._wind = Wind(world.wind, seed=world.wind_seed, vehicle=vehicle) if world.windy else None
         self.W = np.zeros((1, 4))
         self._w_cmd = np.zeros((1, 4))
         self.eff = np.ones((1, 4))
@@ -138,8 +156,17 @@ class Plant:
     def step(self, w_cmd) -> None:
         """Advance one period with rotor commands w_cmd (4, rad/s, held over the period)."""
         self._w_cmd[0] = w_cmd
-        dynamics.step(self.X, self.W, self._w_cmd, self.eff, self.stuck, self.stuck_w, self.status,
-                      self._af, self.dt, self.substeps, self.crash_speed, self.crash_angle)
+        if self.six_dof:
+            if self._wind is not None:
+                s = self.S[0]
+                self.wind[0] = self._wind.step(self.time_usec, self.dt, s[S_PZ], s[list(S_VEL)])
+            rigid_body.step6(self.S, self.W, self._w_cmd, (self.eff, self.stuck, self.stuck_w), self.status,
+                             self._bp, self.wind, self.specific_force, self.dt, self.substeps,
+                             self.crash_speed, self.crash_angle)
+            rigid_body.paper_states(self.S, self.X)
+        else:
+            dynamics.step(self.X, self.W, self._w_cmd, self.eff, self.stuck, self.stuck_w, self.status,
+                          self._af, self.dt, self.substeps, self.crash_speed, self.crash_angle)
         self.time_usec += self.period_usec
         self._activate_due()
         self._measure()

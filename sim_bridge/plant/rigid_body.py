@@ -19,7 +19,7 @@ import numpy as np
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.state import (NX, X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_VX, X_VY, X_VZ,
                                     X_X, X_Y, X_Z)
-from sim_bridge.plant.body_params import (BP_B0, BP_CPX, BP_CPY, BP_CPZ, BP_G, BP_HR0, BP_INV_M,
+from sim_bridge.plant.body_params import (BP_B0, BP_KRD, BP_CPX, BP_CPY, BP_CPZ, BP_G, BP_HR0, BP_INV_M,
                                           BP_IXX, BP_IXY, BP_IXZ, BP_IYY, BP_IYZ, BP_IZZ, BP_JXX,
                                           BP_JXY, BP_JXZ, BP_JYY, BP_JYZ, BP_JZZ, BP_KAX, BP_KAY,
                                           BP_KAZ, BP_KLX, BP_KLY, BP_KLZ, BP_MG, BP_RXN, BP_TAU0,
@@ -51,14 +51,17 @@ def euler_zyx(s):
 
 
 @kernel
-def _air_drag(s, bp, wind, rot):
-    """Linear drag on the air-relative velocity, in body axes: -K (R^T (v - wind))."""
+def _air_drag(s, w, bp, wind, rot):
+    """Drag on the air-relative velocity u = R^T (v - wind), in body axes: -K u, and the
+    rotors' drag -c (sum |w_i|) u in the rotor plane (x, y)."""
     r11, r12, r13, r21, r22, r23, r31, r32, r33 = rot
     ax = s[S_VX] - wind[0]
     ay = s[S_VY] - wind[1]
     az = s[S_VZ] - wind[2]
-    return (-bp[BP_KLX] * (r11 * ax + r21 * ay + r31 * az),
-            -bp[BP_KLY] * (r12 * ax + r22 * ay + r32 * az),
+    ux = r11 * ax + r21 * ay + r31 * az
+    uy = r12 * ax + r22 * ay + r32 * az
+    rd = bp[BP_KRD] * (abs(w[0]) + abs(w[1]) + abs(w[2]) + abs(w[3]))
+    return (-(bp[BP_KLX] + rd) * ux, -(bp[BP_KLY] + rd) * uy,
             -bp[BP_KLZ] * (r13 * ax + r23 * ay + r33 * az))
 
 
@@ -83,7 +86,7 @@ def derivative6(s, w, eff, bp, wind, out):
     and drag torque, wind (3,) world air velocity m/s."""
     rot = rotation(s)
     r11, r12, r13, r21, r22, r23, r31, r32, r33 = rot
-    dx, dy, dz = _air_drag(s, bp, wind, rot)
+    dx, dy, dz = _air_drag(s, w, bp, wind, rot)
     thrust, tx, ty, tz, hz = _rotor_sums(w, eff, bp)
     fz = dz + thrust
     im = bp[BP_INV_M]
@@ -119,7 +122,7 @@ def derivative6(s, w, eff, bp, wind, out):
 @kernel
 def specific_force(s, w, eff, bp, wind, out):
     """What an accelerometer at the CoM reads in flight, body FLU (m/s^2): (thrust + drag)/m."""
-    dx, dy, dz = _air_drag(s, bp, wind, rotation(s))
+    dx, dy, dz = _air_drag(s, w, bp, wind, rotation(s))
     thrust = _rotor_sums(w, eff, bp)[0]
     out[0] = dx * bp[BP_INV_M]
     out[1] = dy * bp[BP_INV_M]
@@ -291,11 +294,21 @@ def body_state(x, out):
     out[S_WZ] = x[X_R]
 
 
+@kernel
+def paper_state_near(s, out):
+    """paper_state, its yaw continued from out's previous one (no 2 pi jump for a controller)."""
+    prev = out[X_PSI]
+    paper_state(s, out)
+    d = out[X_PSI] - prev
+    out[X_PSI] = prev + (d - 2.0 * math.pi * math.floor((d + math.pi) / (2.0 * math.pi)))
+
+
 @vehicle_loop
 def paper_states(S, X):
-    """X[i] = paper_state(S[i]) for N vehicles, (N,NS) -> (N,NX)."""
+    """X[i] = paper_state_near(S[i]) for N vehicles, (N,NS) -> (N,NX): X holds the previous
+    states on entry (their yaw is continued)."""
     for i in range(S.shape[0]):
-        paper_state(S[i], X[i])
+        paper_state_near(S[i], X[i])
 
 
 def derivative6_of(s, w, eff, bp, wind=(0.0, 0.0, 0.0)) -> np.ndarray:

@@ -20,11 +20,16 @@ from sim_bridge.plant import dynamics
 from sim_bridge.plant import rigid_body as rb
 from sim_bridge.plant.body_params import BodyParams
 from sim_bridge.plant.body_state import (NS, S_POS, S_PZ, S_QUAT, S_QW, S_QX, S_QY, S_QZ, S_RATE,
-                                         S_VEL, S_VX, S_WY, S_WZ)
+                                         S_VEL, S_VX, S_VY, S_VZ, S_WY, S_WZ)
 
 AF = load_airframe("pelican")
 G = AF.gravity_mps2
 
+
+
+def _as_paper(bp: BodyParams) -> BodyParams:
+    """The rigid body with only the paper's drag (no rotor drag), to compare with its model."""
+    return dataclasses.replace(bp, rotor_drag=0.0)
 
 def _plant_arrays(n=1):
     """W, W_cmd, faults (no fault), flag (airborne), WIND, F_SPEC for n vehicles."""
@@ -66,7 +71,7 @@ def _fly(six_dof, traj, duration, start, af=AF, bp=None, hz=500.0):
     W, W_cmd, faults, flag, WIND, F_SPEC = _plant_arrays()
     flag[:] = dynamics.LANDED
     diag = np.zeros((1, ND))
-    bp = BodyParams.from_airframe(af).vector() if bp is None else bp
+    bp = _as_paper(BodyParams.from_airframe(af)).vector() if bp is None else bp
     log = np.empty((steps, NX))
     for k in range(steps):
         core.step(cs, X, ref[k:k + 1], k * dt, W_cmd, diag)
@@ -127,7 +132,7 @@ def test_closed_loop_with_motor_lag_and_rotor_reaction_stays_close():
     """With a 30 ms motor the rotors' reaction torque (I_r dw/dt, absent from the paper's
     model) is on; it nudges yaw (measured 3.8e-3 rad) but the flights stay together."""
     af = AF.with_(motor_tau_s=0.03)
-    bp = BodyParams.from_airframe(af)
+    bp = _as_paper(BodyParams.from_airframe(af))
     assert bp.rotor_reaction
     traj, start, _, _ = CLOSED_LOOP["helix"]
     paper, _ = _fly(False, traj, 20.0, start, af=af)
@@ -275,14 +280,22 @@ def test_resting_on_the_ground_reads_g_and_free_fall_reads_zero():
     for _ in range(200):
         _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
     assert np.abs(F_SPEC[0]).max() < 2e-3
-    assert S[0, S_VX + 2] == pytest.approx(-G * 0.2, rel=1e-3)
+    assert S[0, S_VZ] == pytest.approx(-G * 0.2, rel=1e-3)
 
 
 def test_wind_drags_the_body_along():
-    bp = BodyParams.from_airframe(AF).vector()
+    """A 3 m/s wind on a level hover: the airframe's drag plus the rotors' (c sum |w_i|),
+    the latter ~100 times the former (Table I's kft is 5.6e-4 N/(m/s))."""
+    body = BodyParams.from_airframe(AF)
     s = rb.body_state_of(_x12(X_Z=5.0))
-    sdot = rb.derivative6_of(s, np.full(4, AF.hover_omega), np.ones(4), bp, (3.0, 0.0, 0.0))
-    assert sdot[S_VX] == pytest.approx(AF.kftx * 3.0 / AF.mass_kg, rel=1e-12)
+    w = np.full(4, AF.hover_omega)
+    sdot = rb.derivative6_of(s, w, np.ones(4), body.vector(), (3.0, 0.0, 0.0))
+    rotor = body.rotor_drag * w.sum()
+    assert sdot[S_VX] == pytest.approx((AF.kftx + rotor) * 3.0 / AF.mass_kg, rel=1e-12)
+    assert rotor > 50 * AF.kftx
+    assert sdot[S_VY] == pytest.approx(0.0, abs=1e-12)
+    plain = rb.derivative6_of(s, w, np.ones(4), _as_paper(body).vector(), (3.0, 0.0, 0.0))
+    assert plain[S_VX] == pytest.approx(AF.kftx * 3.0 / AF.mass_kg, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
