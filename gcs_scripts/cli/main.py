@@ -41,11 +41,14 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--physics-substeps", type=int, default=2, help="RK4 steps per control period")
     p.add_argument("--motor-tau", type=number, default=0.0, metavar="S",
                    help="first-order motor time constant in the plant (0: ideal motors)")
+    from sim_bridge.plant import world
+    world.add_arguments(p)
 
 
 def sim_config_from(args):
     from firmware_py.airframe import load_airframe
     from firmware_py.core.config import CoreConfig, load_gains
+    from sim_bridge.plant import world
     from sim_bridge.runners.offline import SimConfig
 
     if args.motor_tau < 0:
@@ -58,7 +61,8 @@ def sim_config_from(args):
         return SimConfig(trajectory=args.trajectory, duration_s=args.duration,
                          faults=tuple(args.fault), core=core,
                          airframe=load_airframe("pelican").with_(motor_tau_s=args.motor_tau),
-                         control_hz=args.control_hz, physics_substeps=args.physics_substeps)
+                         control_hz=args.control_hz, physics_substeps=args.physics_substeps,
+                         world=world.from_args(args))
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
 

@@ -61,6 +61,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="out/sitl", metavar="DIR")
     p.add_argument("--no-script", action="store_true",
                    help="start the processes and wait (Ctrl-C ends), for a GCS to fly them")
+    from sim_bridge.plant import world
+    world.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -113,14 +115,20 @@ def run(args) -> int:
             raise UserError(f"--param {text!r}: expected NAME=VALUE")
         params.append((name.strip(), value.strip()))
     params.append(("RECONF_MODE", args.reconfig))
+    from sim_bridge.plant import world
+    try:
+        the_world = world.from_args(args)
+    except ValueError as err:
+        raise UserError(str(err)) from None
     out = Path(args.out)
     if args.no_script:
-        return _interactive(args, lockstep, speedup, params, out)
+        return _interactive(args, lockstep, speedup, params, out, the_world)
     items, start, mission_params = _mission(args.mission)
     faults = tuple(tuple(f for i, f in args.fault if i is None or i == k) for k in range(args.instances))
     sc = Scenario(mission=items, mission_name=args.mission, start=start, faults=faults,
                   params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,
-                  realtime_scheduling=args.rt, instances=args.instances, first_instance=args.first_instance, max_sim_s=args.max_time)
+                  realtime_scheduling=args.rt, instances=args.instances, first_instance=args.first_instance,
+                  max_sim_s=args.max_time, world=the_world)
     t0 = time.monotonic()
     with _sigterm_interrupts():
         results = run_scenario(sc, out)
@@ -158,7 +166,8 @@ def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
 
     lines = [f"# SITL run: {sc.mission_name}", "",
              f"{'lockstep' if sc.lockstep else f'real time x{sc.speedup:g}'}, {sc.instances} vehicle(s), "
-             f"{wall_s:.1f} s wall in all.", ""]
+             f"{wall_s:.1f} s wall in all.", "",
+             f"World: {_world_line(sc.world)}.", ""]
     for r in results:
         sysid = ports.sysid_of(r.instance)
         vdir = out / f"vehicle{sysid}"
@@ -177,6 +186,7 @@ def write_outputs(sc, results, out: Path, wall_s: float) -> Path:
             lines += ["", f"Log could not be analysed: {err}", ""]
             continue
         summary["scenario"] = _scenario(sc, faults, summary["sim_time_s"])
+        summary["world"] = sc.world.summary()
         write_atomic(vdir / "summary.json", json.dumps(clean_json(summary), indent=1) + "\n")
         tr, fe = summary.get("tracking", {}), summary.get("fault_estimate", {})
         lines += ["", "| figure | value |", "|---|---|"]
@@ -222,6 +232,13 @@ def _scenario(sc, faults, sim_time_s: float) -> dict:
 PLANT_PHYSICS_HZ = 1000.0
 
 
+def _world_line(w) -> str:
+    wind = "no wind" if not w.windy else (f"wind {w.wind.speed_mps:g} m/s from {w.wind.from_deg:g} deg, "
+                                          f"turbulence {w.wind.turbulence}, {len(w.wind.gusts)} gust(s)")
+    return (f"{w.plant} plant, {w.sensors} sensors, uncertainty {w.uncertainty_text}, {wind}; seeds "
+            f"{w.uncertainty_seed}/{w.wind_seed}/{w.sensor_seed} (airframe/wind/sensors)")
+
+
 def _fmt(v) -> str:
     if v is None:
         return "-"
@@ -232,7 +249,7 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _interactive(args, lockstep: bool, speedup: float, params, out: Path) -> int:
+def _interactive(args, lockstep: bool, speedup: float, params, out: Path, the_world) -> int:
     from gcs_scripts.sitl.processes import default_ports, early_failure, realtime_args, start_vehicle
 
     faults = [(i, f) for i, f in args.fault]
@@ -243,6 +260,7 @@ def _interactive(args, lockstep: bool, speedup: float, params, out: Path) -> int
         for k in range(args.instances):
             inst = args.first_instance + k
             sim_args = [a for i, f in faults if i is None or i == k for a in ("--fault", str(f))]
+            sim_args += [*the_world.to_args(), "--world-vehicle", str(k)]
             ap_args = [a for name, value in params for a in ("--param", f"{name}={value}")]
             if args.rt:
                 rt_ap, rt_sim = realtime_args(k)

@@ -145,6 +145,7 @@ def record_summary(rec) -> dict:
         "feedforward": cfg.core.feedforward, "control_hz": cfg.control_hz,
         "physics_hz": cfg.control_hz * cfg.physics_substeps,
     }
+    s["world"] = cfg.world.summary()
     return s
 
 

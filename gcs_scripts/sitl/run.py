@@ -26,6 +26,7 @@ from firmware_py.mavlink import ports
 from firmware_py.mavlink.dialect import aftc
 from gcs_scripts.link.command_client import run_command
 from gcs_scripts.link.connection import connect
+from sim_bridge.plant.world import PAPER, World
 from gcs_scripts.sitl.processes import VehicleProcesses, default_ports, early_failure, realtime_args, start_vehicle
 
 HEARD_TIMEOUT_S = 30.0
@@ -52,6 +53,7 @@ class Scenario:
     first_instance: int = 0
     max_sim_s: float = 600.0             # safety limit of simulated time
     wall_timeout_s: float = 600.0
+    world: World = PAPER                 # each vehicle k draws as vehicle k of the world's seeds
 
 
 @dataclass
@@ -201,6 +203,7 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
             data = vdir / "autopilot-data"
             shutil.rmtree(data, ignore_errors=True)      # a run starts from the declared defaults
             sim_args = ["--start", ",".join(str(float(c)) for c in sc.start)] if sc.start else []
+            sim_args += [*sc.world.to_args(), "--world-vehicle", str(k)]
             ap_args = [a for name, value in sc.params for a in ("--param", f"{name}={value}")]
             if sc.lockstep and 2 * sc.instances > (os.cpu_count() or 1):
                 # more processes than cores: polling for the partner would take the core

@@ -34,6 +34,7 @@ from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
 from firmware_py.realtime import add_realtime_options, apply_realtime_options
 from firmware_py.mavlink.udp import SPIN_S, add_hil_options, bound_socket, spin_receive
+from sim_bridge.plant import world
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.hil.server import HilServer
 from sim_bridge.plant.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -148,6 +149,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, metavar="S", help="simulated seconds, then exit 0")
     p.add_argument("--airframe", type=_airframe, default="pelican",
                    help="airframe name or JSON file, the plant's truth (default pelican)")
+    world.add_arguments(p)
+    p.add_argument("--world-vehicle", type=_instance, default=0, metavar="I",
+                   help="draw the airframe and the noise as vehicle I of a seeded batch (default 0)")
     add_hil_options(p)
     add_realtime_options(p)
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
@@ -251,12 +255,13 @@ def main(argv: list[str] | None = None) -> int:
     autopilot = args.autopilot or (LOOPBACK, HIL_PORT + args.instance)
     try:
         plant = Plant(args.airframe, x0=args.start, period_usec=args.period_usec, faults=args.fault,
-                      noise=args.noise_std, noise_seed=args.noise_seed)
+                      noise=args.noise_std, noise_seed=args.noise_seed, world=world.from_args(args),
+                      vehicle=args.world_vehicle)
         server = HilServer(plant, sysid, args.lockstep, speedup=args.speedup, duration_s=args.duration)
     except ValueError as error:
         parser.error(str(error))
     # Load the compiled kernel now, not on the first step (~0.4 s) with the clock running.
-    Plant(args.airframe).step(np.zeros(4))
+    Plant(args.airframe, world=plant.world).step(np.zeros(4))
     apply_realtime_options(args, "aftc-sim")
     busy: list = []
     try:

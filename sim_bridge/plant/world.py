@@ -25,7 +25,7 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from sim_bridge.plant.body_params import BodyParams
 from sim_bridge.plant.uncertainty import NONE, UncertaintyDraw, UncertaintySpec, draw, parse_uncertainty
-from sim_bridge.plant.wind import WindParams, parse_gust, parse_turbulence, parse_wind
+from sim_bridge.plant.wind_params import WindParams, parse_gust, parse_turbulence, parse_wind
 
 PLANTS = ("6dof", "paper")
 SENSORS = ("realistic", "ideal")
@@ -171,3 +171,13 @@ def from_args(args: argparse.Namespace) -> World:
                  uncertainty_seed=seed if args.uncertainty_seed is None else args.uncertainty_seed,
                  wind_seed=seed if args.wind_seed is None else args.wind_seed,
                  sensor_seed=seed if args.sensor_seed is None else args.sensor_seed)
+
+
+def from_flags(flags) -> World:
+    """The World of command-line flags (tests, scripts): `from_flags(["--plant", "6dof"])`."""
+    p = argparse.ArgumentParser(prog="world", exit_on_error=False)
+    add_arguments(p)
+    try:
+        return from_args(p.parse_args(list(flags)))
+    except argparse.ArgumentError as e:
+        raise ValueError(str(e)) from None

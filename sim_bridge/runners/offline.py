@@ -29,7 +29,11 @@ from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.dynamics import CRASHED
 from sim_bridge.plant.faults import FaultSchedule, MotorFault
+from sim_bridge.plant import rigid_body
+from sim_bridge.plant.body_state import NS, S_PZ, S_VEL
 from sim_bridge.plant.plant import Plant, noise_std
+from sim_bridge.plant.wind import Wind
+from sim_bridge.plant.world import PAPER, World
 
 CHECK_EVERY = 25           # periods between divergence checks
 
@@ -62,6 +66,9 @@ class SimConfig:
     # twin gets the same draws, so the two differ by the fault alone.
     noise: tuple = (0.0, 0.0, 0.0, 0.0)
     noise_seed: int = 0
+    # The world (sim_bridge/plant/world.py): physics, true airframe draw, wind. A fault-free
+    # twin flies the same airframe in the same wind.
+    world: World = PAPER
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
@@ -121,6 +128,40 @@ def initial_state(ref0: np.ndarray) -> np.ndarray:
     return x
 
 
+class _Physics:
+    """The plant of the compiled-core loop in the config's world: the paper's model on X, or
+    the rigid body on S with X its paper-layout view (rigid_body.paper_states)."""
+
+    def __init__(self, cfg: SimConfig, X: np.ndarray) -> None:
+        w = cfg.world
+        self.cfg, self.dt = cfg, 1.0 / cfg.control_hz
+        self.af = w.true_airframe(cfg.airframe).vector()
+        self.six_dof = w.plant == "6dof"
+        n = X.shape[0]
+        if self.six_dof:
+            self.bp = w.body(cfg.airframe).vector()
+            self.S = np.array([rigid_body.body_state_of(x) for x in X]).reshape(n, NS)
+            self.wind = np.zeros((n, 3))
+            self.f_spec = np.zeros((n, 3))
+        # every vehicle of the run (the flight and its twin) in vehicle 0's wind
+        self.winds = [Wind(w.wind, seed=w.wind_seed) for _ in range(n)] if w.windy else []
+
+    def step(self, k: int, X, W, W_cmd, faults: FaultSchedule, status) -> None:
+        c = self.cfg
+        if not self.six_dof:
+            dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, self.af, self.dt,
+                          c.physics_substeps, c.crash_speed_mps, c.crash_angle_rad)
+            return
+        usec = round(k * 1e6 / c.control_hz)
+        for i, wind in enumerate(self.winds):
+            s = self.S[i]
+            self.wind[i] = wind.step(usec, self.dt, s[S_PZ], s[list(S_VEL)])
+        rigid_body.step6(self.S, W, W_cmd, (faults.eff, faults.stuck, faults.stuck_w), status, self.bp,
+                         self.wind, self.f_spec, self.dt, c.physics_substeps, c.crash_speed_mps,
+                         c.crash_angle_rad)
+        rigid_body.paper_states(self.S, X)
+
+
 class _Log:
     """The flight's samples, one row every `every` periods, for n vehicles side by side."""
 
@@ -174,7 +215,6 @@ def simulate(cfg: SimConfig) -> FlightRecord:
     ref_all = traj(t_all)                                   # (steps, NREF)
     core = FlightCore(cfg.core, cfg.airframe, dt)
     cstate = CoreState.new(n)
-    af = cfg.airframe.vector()
 
     X = np.tile(initial_state(ref_all[0]), (n, 1))
     W = np.zeros((n, 4))
@@ -183,6 +223,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
     diag = np.zeros((n, ND))
     faults = FaultSchedule([list(cfg.faults)] + [[] for _ in range(n - 1)])
     REF = np.empty((n, ref_all.shape[1]))
+    physics = _Physics(cfg, X)
 
     log = _Log(steps, every, n)
     std = cfg.noise_vector
@@ -196,8 +237,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         if k % every == 0:
             log.put(slice(None), X, REF, W_cmd, W, diag, faults.eff)
             log.next_row(t)
-        dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, af, dt,
-                      cfg.physics_substeps, cfg.crash_speed_mps, cfg.crash_angle_rad)
+        physics.step(k, X, W, W_cmd, faults, status)
         why = _diverged(k, steps, X, REF, status, cfg)
         if why:
             completed, reason, k_end = False, why, k + 1
@@ -257,8 +297,8 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
     x0 = initial_state_at(cfg.start)
     plants = [Plant(cfg.airframe, x0=x0, period_usec=period_usec, substeps=cfg.physics_substeps,
                     faults=cfg.faults if i == 0 else (), noise=cfg.noise_vector, noise_seed=cfg.noise_seed,
-                    crash_speed_mps=cfg.crash_speed_mps,
-                    crash_angle_rad=cfg.crash_angle_rad) for i in range(n)]
+                    crash_speed_mps=cfg.crash_speed_mps, crash_angle_rad=cfg.crash_angle_rad,
+                    world=cfg.world) for i in range(n)]
     vehicles = [Vehicle(vcfg) for _ in range(n)]
     for v, p in zip(vehicles, plants):
         v.control(0.0, p.measured())

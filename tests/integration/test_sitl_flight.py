@@ -18,6 +18,7 @@ from firmware_py.core.trajectories import Square
 from firmware_py.mavlink.dialect import aftc
 from gcs_scripts.link.missions import helix_mission, square_mission
 from sim_bridge.plant.faults import MotorFault
+from sim_bridge.plant.world import from_flags
 from sim_bridge.runners.offline import SimConfig, simulate
 from sitl import sitl
 
@@ -119,3 +120,25 @@ def test_square_mission_in_steps_lockstep_matches_offline(tmp_path):
     for cx, cy in Square().corners()[1:4]:
         d = np.hypot(rec.x[:, 0, 0] - cx, rec.x[:, 0, 2] - cy)
         assert d.min() < 0.3
+
+
+WORLD = ("--plant", "6dof", "--uncertainty", "mass=5%,inertia=10%,b=3%,motor=2%", "--wind", "4@250",
+         "--turbulence", "moderate", "--world-seed", "7")
+
+
+def test_helix_on_the_rigid_body_in_turbulence_lockstep_matches_offline(tmp_path):
+    """The 6-DOF plant, a drawn airframe and moderate turbulence with gusts of wind, no
+    fault: the SITL flight completes and is the offline one to better than 1 cm (the same
+    airframe and gust history from the same seed in both)."""
+    items = helix_mission()
+    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", *WORLD)) as s:
+        pos, status, texts, reached = fly(s, items, 60.0, wall_timeout_s=300.0)
+    assert len(reached) >= len(items) // 2
+    assert not [m for m in status if m.detected], texts       # no fault, and the wind is not one
+    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=60.0, log_hz=500.0,
+                             world=from_flags(WORLD)))
+    assert rec.completed
+    worst = compare(pos, rec, 1 / 500)
+    assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"
+    err = np.linalg.norm(rec.x[:, 0, [0, 2, 4]] - rec.ref[:, 0, :3], axis=1)
+    assert 0.02 < np.sqrt(np.mean(err ** 2)) < 1.0          # the wind is felt, the path still flown
