@@ -49,6 +49,17 @@ class NormalBank:
             self.buf[i] = g.standard_normal(int(capacity))
         self.cur = np.zeros(int(n), dtype=np.int64)
 
+    @classmethod
+    def of_seeds(cls, seeds, stream: int, capacity: int) -> "NormalBank":
+        """Row i: vehicle 0 of seed seeds[i] (a batch of flights, each flown as if alone)."""
+        bank = cls.__new__(cls)
+        bank.generators = [generator(int(s), 0, stream) for s in seeds]
+        bank.buf = np.empty((len(bank.generators), int(capacity)))
+        for i, g in enumerate(bank.generators):
+            bank.buf[i] = g.standard_normal(int(capacity))
+        bank.cur = np.zeros(len(bank.generators), dtype=np.int64)
+        return bank
+
     @property
     def capacity(self) -> int:
         return self.buf.shape[1]

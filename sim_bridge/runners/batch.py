@@ -23,7 +23,10 @@ from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle
 from firmware_py.core.jit import parallel_loop
 from firmware_py.core.state import NX
 from firmware_py.core.trajectories import make_trajectory
-from sim_bridge.plant import dynamics
+from sim_bridge.plant import dynamics, rigid_body, wind
+from sim_bridge.plant.body_params import NBP
+from sim_bridge.plant.body_state import NS, S_PZ, S_VX, S_VZ
+from sim_bridge.plant.rng import STREAM_WIND, NormalBank
 from sim_bridge.plant.faults import FaultSchedule, apply_due
 from sim_bridge.runners.offline import CHECK_EVERY, FlightRecord, SimConfig, failure_code, failure_text, initial_state
 
@@ -32,15 +35,54 @@ SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", 
 CHUNK_S = 2.0              # simulated time per call of the compiled loop (progress, noise draws)
 
 
+class _WorldArrays:
+    """Each member's world as arrays for `_fly`: its true airframe (paper plant) or rigid body
+    and state S (6-DOF), its wind coefficients, gusts, turbulence state and normals (row i is
+    vehicle 0 of the member's wind seed, as the member flown alone draws them)."""
+
+    def __init__(self, cfgs: Sequence[SimConfig], X: np.ndarray, chunk: int) -> None:
+        worlds = [c.world for c in cfgs]
+        self.six_dof = worlds[0].plant == "6dof"
+        self.af_plant = np.array([w.true_airframe(c.airframe).vector() for w, c in zip(worlds, cfgs)])
+        n = len(cfgs)
+        self.S = np.zeros((n, NS))
+        self.bp = np.zeros((n, NBP))
+        if self.six_dof:
+            self.bp = np.array([w.body(c.airframe).vector() for w, c in zip(worlds, cfgs)])
+            self.S = np.array([rigid_body.body_state_of(x) for x in X])
+        self.f_spec = np.zeros((n, 3))
+        self.wind = np.zeros((n, 3))
+        self.windy = any(w.windy for w in worlds)
+        self.coef = np.array([wind.coefficients(w.wind) for w in worlds])
+        rows = [wind.gust_rows(w.wind) for w in worlds]
+        g = max(1, max(len(r) for r in rows))
+        self.gusts = np.zeros((n, g, wind.NG))
+        self.gusts[:, :, wind.G_ONSET], self.gusts[:, :, wind.G_DURATION] = 1e30, 1.0   # never
+        for i, r in enumerate(rows):
+            self.gusts[i, :len(r)] = r
+        self.st = np.zeros((n, wind.NWS))
+        self.per_chunk = wind.N_TURB * chunk
+        self.bank = NormalBank.of_seeds([w.wind_seed for w in worlds], STREAM_WIND,
+                                             self.per_chunk + wind.N_TURB)
+        for i in range(n):
+            self.bank.cur[i] = wind.wind_init(self.coef[i], self.st[i], self.bank.buf[i], self.bank.cur[i])
+
+    def arrays(self) -> tuple:
+        """The tuple `_fly` takes, its normals topped up for one chunk."""
+        self.bank.ensure(self.per_chunk)
+        return (self.six_dof, self.windy, self.S, self.bp, self.af_plant, self.f_spec, self.wind,
+                self.coef, self.gusts, self.st, self.bank.buf, self.bank.cur)
+
+
 @parallel_loop
-def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs):
+def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs, world):
     """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure.
 
     The arrays come in tuples, unpacked here, outside the prange (jit.py), as simulate_batch
     builds them: span (k0, k1, steps, every, dt); plant (X, W, W_cmd, status); core (CP, af,
     poly, diag); cs the CoreState; faults FaultSchedule.arrays; draws (noise, std); limits
     (substeps, crash_speed, crash_angle, diverge_angle, diverge_pos); outcome (alive, k_end,
-    why); logs (x, ref, w_cmd, w, diag, eff).
+    why); logs (x, ref, w_cmd, w, diag, eff); world _WorldArrays.arrays().
     """
     k0, k1, steps, every, dt = span
     X, W, W_cmd, status = plant
@@ -50,12 +92,15 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
     substeps, crash_speed, crash_angle, diverge_angle, diverge_pos = limits
     alive, k_end, why = outcome
     log_x, log_ref, log_wc, log_w, log_d, log_eff = logs
+    six_dof, windy, S, BP, AF_PLANT, F_SPEC, WIND, wcoef, wgusts, wst, wnrm, wcur = world
     physics = (dt, substeps, crash_speed, crash_angle)
+    dt_usec = round(dt * 1e6)
     n = X.shape[0]
     noisy = noise.shape[0] > 0
     for i in prange(n):
         cscr = scratch()
         pscr = dynamics.scratch()
+        sscr = rigid_body.scratch6()
         xm = np.empty(NX)
         for k in range(k0, k1):
             if not alive[i]:
@@ -78,7 +123,15 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
                 log_w[i, li] = W[i]
                 log_d[i, li] = diag[i]
                 log_eff[i, li] = EFF[i]
-            dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, af, physics, pscr)
+            if six_dof:
+                if windy:
+                    wcur[i] = wind.wind_step(k * dt_usec, dt, S[i, S_PZ], S[i, S_VX:S_VZ + 1], wcoef[i],
+                                             wgusts[i], wst[i], WIND[i], wnrm[i], wcur[i])
+                rigid_body.step6_vehicle(i, S, W, W_cmd, (EFF, STUCK, STUCK_W), status, BP[i], WIND, F_SPEC,
+                                         physics, sscr)
+                rigid_body.paper_state_near(S[i], X[i])
+            else:
+                dynamics.step_vehicle(i, X, W, W_cmd, EFF, STUCK, STUCK_W, status, AF_PLANT[i], physics, pscr)
             if k % CHECK_EVERY == 0 or k == steps - 1:
                 code = failure_code(X[i], ref, status[i], diverge_angle, diverge_pos)
                 if code:
@@ -114,6 +167,8 @@ def simulate_batch(cfgs: Sequence[SimConfig],
         for name in SHARED:
             if getattr(c, name) != getattr(base, name):
                 raise ValueError(f"a batch shares {name}: {getattr(c, name)!r} != {getattr(base, name)!r}")
+        if c.world.plant != base.world.plant:
+            raise ValueError(f"a batch shares its plant: {c.world.plant!r} != {base.world.plant!r}")
     wall0 = time.perf_counter()
     n = len(cfgs)
     dt = 1.0 / base.control_hz
@@ -141,6 +196,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     alive = np.ones(n, dtype=np.bool_)
     k_end = np.full(n, steps, dtype=np.int64)
     why = np.zeros(n, dtype=np.int64)
+    world = _WorldArrays(cfgs, X, chunk)
     limits = (base.physics_substeps, base.crash_speed_mps, base.crash_angle_rad, base.diverge_angle_rad,
               base.diverge_pos_m)
     for k0 in range(0, steps, chunk):
@@ -153,7 +209,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
                 noise[i] = rngs[i].standard_normal((k1 - k0, NX))
         _fly((k0, k1, steps, every, dt), refs, which, (X, W, W_cmd, status),
              (core._cp_for(n), core.af, core.poly, diag), cs, faults.arrays, (noise, std), limits,
-             (alive, k_end, why), tuple(log))
+             (alive, k_end, why), tuple(log), world.arrays())
         if progress:
             progress(k1 * dt, int(alive.sum()))
         if not alive.any():

@@ -152,7 +152,7 @@ class _Physics:
             dynamics.step(X, W, W_cmd, faults.eff, faults.stuck, faults.stuck_w, status, self.af, self.dt,
                           c.physics_substeps, c.crash_speed_mps, c.crash_angle_rad)
             return
-        usec = round(k * 1e6 / c.control_hz)
+        usec = k * round(1e6 / c.control_hz)           # the Plant's clock
         for i, wind in enumerate(self.winds):
             s = self.S[i]
             self.wind[i] = wind.step(usec, self.dt, s[S_PZ], s[list(S_VEL)])

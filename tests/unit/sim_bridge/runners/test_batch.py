@@ -83,3 +83,23 @@ def test_noise_stuck_rotors_and_failures_are_each_members_own():
     assert batch[0].completed and batch[1].completed
     assert [t for t, _ in seen] == pytest.approx([2.0, 4.0, 6.0, 8.0])
     assert seen[-1][1] == 2                                            # the stuck rotor too ended early
+
+
+def test_each_member_flies_its_own_world_as_alone():
+    """Members on the rigid body with their own airframe draws, winds and gusts (and one
+    without wind): each record is its offline flight alone, to the last bit."""
+    from sim_bridge.plant.world import from_flags
+    six = ["--plant", "6dof"]
+    worlds = [from_flags(six + ["--uncertainty", "realistic", "--world-seed", "1", "--wind", "3@90",
+                                "--turbulence", "moderate", "--gust", "4@180:1.5:2"]),
+              from_flags(six + ["--uncertainty", "realistic", "--world-seed", "2", "--wind", "5@300",
+                                "--turbulence", "light"]),
+              from_flags(six)]
+    cfgs = [SimConfig(trajectory=t, duration_s=5.0, faults=(MotorFault.parse("3:0.5@2"),), world=w)
+            for t, w in zip(("helix", "square", "hover"), worlds)]
+    batch = simulate_batch(cfgs)
+    for cfg, rec in zip(cfgs, batch):
+        _same(rec, simulate(replace(cfg, fault_free_companion=False)))
+    assert not np.array_equal(batch[0].x[-1], batch[1].x[-1])
+    with pytest.raises(ValueError, match="shares its plant"):
+        simulate_batch([cfgs[0], SimConfig(duration_s=5.0)])
