@@ -20,8 +20,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import prange
-
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.estimator_state import (
     DEAD_RECKONING_S, DID_POS, DID_RESET, DID_VEL, E_BA, E_BARO, E_BG, E_P, E_PZ, E_TH, E_THZ, E_V,
@@ -42,10 +40,11 @@ from firmware_py.core.estimator_state import (
     S_BAD_BARO, S_BAD_GPS, S_BAD_IMU, S_BAD_MAG, S_BARO_INIT, S_COUNT, S_COV_RESETS, S_FAULTS,
     S_GPS_RESETS, S_HEAD, S_HIST_SHORT, S_POS_INIT, S_REJ_BARO, S_REJ_GPS_POS, S_REJ_GPS_VEL,
     S_REJ_MAG, S_T_BARO, S_T_GPS, S_T_GPS_FUSED, S_T_GPS_RUN, S_T_IMU, S_T_MAG, S_T_START,
-    S_TR_BARO, S_TR_GPS_POS_H, S_TR_GPS_POS_V, S_TR_GPS_VEL, S_TR_MAG, S_WX, ST_FLAGS,
+    S_TR_BARO, S_TR_GPS_POS_H, S_TR_GPS_POS_V, S_TR_GPS_VEL, S_TR_MAG, S_TRF_BARO, S_TRF_GPS_POS_H,
+    S_TRF_GPS_POS_V, S_TRF_GPS_VEL, S_TRF_MAG, S_WX, TR_FILTER, ST_FLAGS,
     ST_HAGL_RATIO, ST_MAG_RATIO, ST_POS_HORIZ_ACCURACY, ST_POS_HORIZ_RATIO, ST_POS_VERT_ACCURACY,
     ST_POS_VERT_RATIO, ST_TAS_RATIO, ST_VEL_RATIO)
-from firmware_py.core.jit import kernel, parallel_loop, vehicle_loop
+from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.state import NX, X_P, X_PHI, X_POS, X_PSI, X_Q, X_R, X_THETA, X_VEL
 
 GRAVITY = 9.80665          # m/s², the accelerometer of a level vehicle at rest reads +GRAVITY on z
@@ -344,6 +343,14 @@ def aiding_flags(st, i, ecp, t):
 
 
 @kernel
+def record_ratio(st, i, k, ratio, k_filtered):
+    """The last test ratio, and its low-passed value (what the convergence check reads: one
+    measurement in a hundred beyond 2.6 σ should not hold the vehicle on the ground)."""
+    st[i, k] = ratio
+    st[i, k_filtered] += TR_FILTER * (min(ratio, 10.0) - st[i, k_filtered])
+
+
+@kernel
 def gps_fused_at(st, i, t):
     """GPS aided the filter at t: a gap longer than DEAD_RECKONING_S starts a new fused run."""
     if not (t - st[i, S_T_GPS_FUSED] <= DEAD_RECKONING_S):
@@ -385,9 +392,14 @@ def hist_lookup(i, es, t_m, row):
     t_now = st[i, S_T_IMU]
     n = int(st[i, S_COUNT])
     head = int(st[i, S_HEAD])
-    if not t_m < t_now or n == 0:
-        for j in range(NH):
-            row[j] = hist[i, head, j]
+    if not t_m < t_now or n == 0:                # the present: the nominal state itself
+        nom = es[ES_NOM]
+        row[H_T] = t_now
+        for j in range(3):
+            row[H_PX + j] = nom[i, N_P + j]
+            row[H_VX + j] = nom[i, N_V + j]
+        for j in range(4):
+            row[H_QW + j] = nom[i, N_Q + j]
         return 0.0
     newer = head
     for k in range(n):
@@ -647,7 +659,8 @@ def gps_sane(pos, vel, eph, epv, sacc):
 @kernel
 def gps_reset(i, es, ecp, t, meas, scr):
     """Position and velocity set to the fix (carried to now by the filter's own motion since
-    the fix's time), their covariance to the fix's; the ring shifted alike."""
+    the fix's time), their covariance to the fix's; the ring shifted alike; the baro offset
+    re-anchored at its next sample."""
     nom = es[ES_NOM]
     P = es[ES_P][i]
     st = es[ES_ST]
@@ -667,6 +680,7 @@ def gps_reset(i, es, ecp, t, meas, scr):
             P[m, e] = 0.0
         P[e, e] = meas[1, k]
     st[i, S_POS_INIT] = 1.0
+    st[i, S_BARO_INIT] = 0.0                   # the next baro sample re-anchors its offset to the new z
     st[i, S_GPS_RESETS] += 1.0
     set_fault(st, i, F_GPS_RESET, True)
     gps_fused_at(st, i, t)
@@ -699,9 +713,9 @@ def gps_gates(i, es, ecp, delta, scr):
         gate = ecp[EC_GPS_V_GATE] if k < 3 else ecp[EC_GPS_P_GATE]
         meas[2, k] = test_ratio(es[ES_P][i], h, meas[0, k], meas[1, k], gate, pht)
     st = es[ES_ST]
-    st[i, S_TR_GPS_VEL] = max(meas[2, 0], max(meas[2, 1], meas[2, 2]))
-    st[i, S_TR_GPS_POS_H] = max(meas[2, 3], meas[2, 4])
-    st[i, S_TR_GPS_POS_V] = meas[2, 5]
+    record_ratio(st, i, S_TR_GPS_VEL, max(meas[2, 0], max(meas[2, 1], meas[2, 2])), S_TRF_GPS_VEL)
+    record_ratio(st, i, S_TR_GPS_POS_H, max(meas[2, 3], meas[2, 4]), S_TRF_GPS_POS_H)
+    record_ratio(st, i, S_TR_GPS_POS_V, meas[2, 5], S_TRF_GPS_POS_V)
     return (meas[2, 0] <= 1.0 and meas[2, 1] <= 1.0, meas[2, 2] <= 1.0,
             meas[2, 3] <= 1.0 and meas[2, 4] <= 1.0, meas[2, 5] <= 1.0)
 
@@ -766,17 +780,43 @@ def ekf_fuse_baro(i, es, ecp, t, alt, scr):
     unit_row(h, E_PZ, delta, R, aw)
     h[E_BARO] = 1.0
     ratio = scalar_fusion(i, es, ecp, h, alt - row[H_PZ] - nom[i, N_BARO], var, ecp[EC_BARO_GATE], scr)
-    st[i, S_TR_BARO] = ratio
+    record_ratio(st, i, S_TR_BARO, ratio, S_TRF_BARO)
     set_fault(st, i, F_BARO_REJECT, not ratio <= 1.0)
     st[i, S_REJ_BARO] += 0.0 if ratio <= 1.0 else 1.0
     return DID_POS if ratio <= 1.0 else 0
 
 
 @kernel
+def heading_row(row, mag, decl, R, h):
+    """The heading innovation of the body field mag against the attitude in row, and h <- its
+    row on the error: the azimuth of m = R mag in ENU against the field's, α = π/2 - decl. With
+    R_true = Exp(dθ) R the azimuth error is H dθ, H = (-m_z m_x, -m_z m_y, m_x² + m_y²) / (m_x² +
+    m_y²): the tilt terms are the field's inclination, which a plain yaw row would miss. H takes
+    the field's expected azimuth (m_x, m_y = |m_h| (cos α, sin α)), not the measured one, whose
+    noise is the innovation's: their product would push the tilt steadily (a biased update).
+    Returns the innovation, NaN for a near-vertical field."""
+    rotation(row, H_QW, R)
+    m0 = R[0, 0] * mag[0] + R[0, 1] * mag[1] + R[0, 2] * mag[2]
+    m1 = R[1, 0] * mag[0] + R[1, 1] * mag[1] + R[1, 2] * mag[2]
+    m2 = R[2, 0] * mag[0] + R[2, 1] * mag[1] + R[2, 2] * mag[2]
+    h2 = m0 * m0 + m1 * m1
+    for j in range(NE):
+        h[j] = 0.0
+    if not h2 >= 0.01 * (h2 + m2 * m2):         # inclination above ~84°: no heading in it
+        return np.nan
+    azimuth = 0.5 * math.pi - decl
+    dip = m2 / math.sqrt(h2)                      # m_z / |m_h|
+    h[E_TH] = -dip * math.cos(azimuth)
+    h[E_TH + 1] = -dip * math.sin(azimuth)
+    h[E_THZ] = 1.0
+    return wrap_pi(azimuth - math.atan2(m1, m0))
+
+
+@kernel
 def ekf_fuse_mag(i, es, ecp, t, mag, scr):
-    """A magnetometer sample (body field, Gauss) measured EKF_MAG_DELAY before t, fused as a
-    heading (tilt-compensated with the estimate). The first one aligns the filter. Returns
-    DID_POS (heading fused), 0 (gated out), DID_RESET (aligned) or IGNORED_*."""
+    """A magnetometer sample (body field, Gauss) measured EKF_MAG_DELAY before t, fused as the
+    field's azimuth (heading_row). The first one aligns the filter. Returns DID_POS (fused),
+    0 (gated out), DID_RESET (aligned) or IGNORED_*."""
     st = es[ES_ST]
     R, h, pht, dx, row, meas, aw = scr
     n2 = mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2]
@@ -787,12 +827,15 @@ def ekf_fuse_mag(i, es, ecp, t, mag, scr):
     if code != 0:
         return code
     delta = hist_lookup(i, es, t - ecp[EC_MAG_DELAY], row)
-    phi, theta, psi = euler(row, H_QW)
-    y = wrap_pi(mag_heading(phi, theta, mag, ecp[EC_MAG_DECL]) - psi)
+    y = heading_row(row, mag, ecp[EC_MAG_DECL], R, h)
+    if y != y:
+        st[i, S_BAD_MAG] += 1.0
+        set_fault(st, i, F_BAD_INPUT, True)
+        return IGNORED_BAD
     present_jacobian_inputs(i, es, R, aw)
-    unit_row(h, E_THZ, delta, R, aw)
+    delayed_row(h, delta, R, aw)
     ratio = scalar_fusion(i, es, ecp, h, y, ecp[EC_HEAD_NOISE] ** 2, ecp[EC_HDG_GATE], scr)
-    st[i, S_TR_MAG] = ratio
+    record_ratio(st, i, S_TR_MAG, ratio, S_TRF_MAG)
     set_fault(st, i, F_MAG_REJECT, not ratio <= 1.0)
     st[i, S_REJ_MAG] += 0.0 if ratio <= 1.0 else 1.0
     return DID_POS if ratio <= 1.0 else 0
@@ -863,8 +906,8 @@ def ekf_converged(i, es, ecp):
         why |= R_VEL_STD
     if not max(P[E_P, E_P], P[E_P + 1, E_P + 1]) <= ecp[EC_CONV_POS] ** 2:
         why |= R_POS_STD
-    worst = max(max(st[i, S_TR_GPS_VEL], st[i, S_TR_GPS_POS_H]),
-                max(st[i, S_TR_GPS_POS_V], max(st[i, S_TR_BARO], st[i, S_TR_MAG])))
+    worst = max(max(st[i, S_TRF_GPS_VEL], st[i, S_TRF_GPS_POS_H]),
+                max(st[i, S_TRF_GPS_POS_V], max(st[i, S_TRF_BARO], st[i, S_TRF_MAG])))
     if not worst < ecp[EC_CONV_RATIO]:
         why |= R_TEST_RATIO
     if int(st[i, S_FAULTS]) & F_AIDING_TIMEOUT:
@@ -899,12 +942,12 @@ def ekf_vehicle_step(i, es, ecp, t, imu, gps, baro, mag, new, scr):
         ekf_fuse_mag(i, es, ecp, t, mag, scr)
 
 
-@parallel_loop
+@vehicle_loop
 def ekf_batch_step(es, ECP, t, IMU, GPS, BARO, MAG, NEW, X_out):
-    """One IMU period of N vehicles (prange): IMU (N, NIMU), GPS (N, NGPS), BARO (N,), MAG (N, 3),
+    """One IMU period of N vehicles: IMU (N, NIMU), GPS (N, NGPS), BARO (N,), MAG (N, 3),
     NEW (N, NNEW) bool, each vehicle its configuration ECP[i] (N, NEC); X_out (N, NX) <- the estimates."""
-    for i in prange(IMU.shape[0]):
-        scr = ekf_scratch()
+    scr = ekf_scratch()
+    for i in range(IMU.shape[0]):
         ekf_vehicle_step(i, es, ECP[i], t, IMU[i], GPS[i], BARO[i], MAG[i], NEW[i], scr)
         ekf_output(i, es, X_out[i])
 

@@ -6,7 +6,8 @@ float64 vector (EC_* indices, estimator_state.py) for the compiled kernels.
 Process noises are spectral densities. The plant simulates PX4 Gazebo's IMU (gyro 3.39e-4
 rad/s/√Hz, gyro bias walk 3.88e-5 rad/s²/√Hz, accel 4e-3 m/s²/√Hz, accel bias walk 6e-3
 m/s³/√Hz); the filter's defaults inflate them as EKF2's do (docs/estimator.md, Parameters):
-gyro and accel noise x2.5, gyro bias walk x2, accel bias walk x0.5.
+gyro and accel noise x2.5, gyro bias walk x2.6 (EKF2's own default at its 100 Hz rate), accel
+bias walk x1.
 """
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ GAZEBO_ACC_B_NOISE = 6.0e-3
 class EstimatorConfig:
     gyr_noise: float = 8.5e-4           # rad/s/√Hz, gyro white noise (2.5 x Gazebo's)
     acc_noise: float = 1.0e-2           # m/s²/√Hz, accelerometer white noise (2.5 x)
-    gyr_b_noise: float = 7.8e-5         # rad/s²/√Hz, gyro bias random walk (2 x)
-    acc_b_noise: float = 3.0e-3         # m/s³/√Hz, accel bias random walk (0.5 x)
+    gyr_b_noise: float = 1.0e-4         # rad/s²/√Hz, gyro bias random walk (2.6 x)
+    acc_b_noise: float = 6.0e-3         # m/s³/√Hz, accel bias random walk (1 x)
     baro_b_noise: float = 0.02          # m/s/√Hz, barometer offset random walk
     gps_delay_s: float = 0.12           # GPS latency: the fix describes this long ago
     gps_p_noise: float = 0.5            # m, lower bound of the GPS position std (eph, epv)
@@ -48,7 +49,8 @@ class EstimatorConfig:
     init_pos: float = 1.0               # m, initial position std
     gbias_init: float = 0.1             # rad/s, initial gyro bias std
     abias_init: float = 0.2             # m/s², initial accel bias std
-    conv_att: float = 0.02              # rad, roll/pitch std below which the attitude has converged
+    conv_att: float = 0.05              # rad, roll/pitch std below which the attitude has converged
+                                        #   (at rest tilt and accel bias share a direction: ~1° is the floor)
     conv_yaw: float = 0.05              # rad, yaw std
     conv_vel: float = 0.3               # m/s, horizontal velocity std
     conv_pos: float = 1.0               # m, horizontal position std

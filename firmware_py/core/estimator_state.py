@@ -50,8 +50,10 @@ NHIST = 128
  S_BACK_IMU, S_BACK_GPS, S_BACK_BARO, S_BACK_MAG,      # samples whose time went backwards
  S_GPS_RESETS, S_COV_RESETS, S_HIST_SHORT,             # resets to GPS, covariance resets, delays beyond the ring
  S_TR_GPS_VEL, S_TR_GPS_POS_H, S_TR_GPS_POS_V, S_TR_BARO, S_TR_MAG,   # last test ratios
- S_FAULTS) = range(43)                                # fault word (F_* bits)
-NS = 43
+ S_FAULTS,                                            # fault word (F_* bits)
+ S_TRF_GPS_VEL, S_TRF_GPS_POS_H, S_TRF_GPS_POS_V, S_TRF_BARO, S_TRF_MAG) = range(48)  # low-passed test ratios
+NS = 48
+TR_FILTER = 0.1            # each sample moves a low-passed test ratio this share of the way
 
 # Fault word bits (S_FAULTS), each set or cleared by the sensor's last sample.
 F_NOT_ALIGNED = 1          # no attitude yet (waits for an accelerometer and a magnetometer sample)
@@ -76,7 +78,7 @@ R_TILT_STD = 4             # roll/pitch std above EKF_CONV_ATT
 R_YAW_STD = 8              # yaw std above EKF_CONV_YAW
 R_VEL_STD = 16             # horizontal velocity std above EKF_CONV_VEL
 R_POS_STD = 32             # horizontal position std above EKF_CONV_POS
-R_TEST_RATIO = 64          # a last test ratio at or above EKF_CONV_RATIO
+R_TEST_RATIO = 64          # a low-passed test ratio at or above EKF_CONV_RATIO
 R_AIDING_TIMEOUT = 128
 REASONS = ((R_NOT_ALIGNED, "not aligned (no accelerometer and magnetometer sample yet)"),
            (R_NO_GPS, "GPS not fused long enough"),
@@ -84,7 +86,7 @@ REASONS = ((R_NOT_ALIGNED, "not aligned (no accelerometer and magnetometer sampl
            (R_YAW_STD, "yaw std too large"),
            (R_VEL_STD, "horizontal velocity std too large"),
            (R_POS_STD, "horizontal position std too large"),
-           (R_TEST_RATIO, "an innovation test ratio is too large"),
+           (R_TEST_RATIO, "a low-passed innovation test ratio is too large"),
            (R_AIDING_TIMEOUT, "no GPS fused for EKF_NOAID_TOUT"))
 
 # ESTIMATOR_STATUS (MAVLink common.xml, message 230) as the estimator fills it (NST).
