@@ -1,5 +1,5 @@
 """Parameter values to and from the settings they set: CoreConfig (SMC_*, POS_*, SMO_*, FDI_*,
-RECONF_*), NavSettings (MIS_*, NAV_*, RTL_*), FailsafeSettings (FS_*).
+RECONF_*), NavSettings (MIS_*, NAV_*, RTL_*), FailsafeSettings (FS_*), EstimatorConfig (EKF_*).
 
 Every name is written out in full, so grep finds where SMC_R_K goes. SMC channels are in
 SmcGains order [z, phi, theta, psi]: Z, R, P, Y. The observer's tuples are [vx, vy, vz, p, q, r]:
@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, CoreConfig, SmcGains
+from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.mavlink.params import ParamDef, Value
 
 from .declarations import BY_NAME, PARAMS, decimal, unknown
@@ -130,3 +133,26 @@ def failsafe_settings_from(values: Mapping[str, Value]) -> FailsafeSettings:
                             plant_timeout_s=v["FS_PLANT_TIMEOUT"],
                             plant_action=PlantAction(v["FS_PLANT_ACTION"]),
                             fault_action=FailsafeAction(v["FS_FAULT_ACTION"]))
+
+
+def estimator_config_from(values: Mapping[str, Value]) -> EstimatorConfig:
+    """EstimatorConfig from parameter values (missing names at their defaults)."""
+    v = resolve(values)
+    return EstimatorConfig(
+        gyr_noise=v["EKF_GYR_NOISE"], acc_noise=v["EKF_ACC_NOISE"], gyr_b_noise=v["EKF_GYR_B_NOISE"],
+        acc_b_noise=v["EKF_ACC_B_NOISE"], baro_b_noise=v["EKF_BARO_B_NOISE"],
+        gps_delay_s=v["EKF_GPS_DELAY"], gps_p_noise=v["EKF_GPS_P_NOISE"], gps_v_noise=v["EKF_GPS_V_NOISE"],
+        gps_p_gate=v["EKF_GPS_P_GATE"], gps_v_gate=v["EKF_GPS_V_GATE"],
+        baro_noise=v["EKF_BARO_NOISE"], baro_gate=v["EKF_BARO_GATE"], baro_delay_s=v["EKF_BARO_DELAY"],
+        head_noise=v["EKF_HEAD_NOISE"], hdg_gate=v["EKF_HDG_GATE"], mag_delay_s=v["EKF_MAG_DELAY"],
+        mag_decl=v["EKF_MAG_DECL"], noaid_tout_s=v["EKF_NOAID_TOUT"],
+        init_att=v["EKF_INIT_ATT"], init_vel=v["EKF_INIT_VEL"], init_pos=v["EKF_INIT_POS"],
+        gbias_init=v["EKF_GBIAS_INIT"], abias_init=v["EKF_ABIAS_INIT"],
+        conv_att=v["EKF_CONV_ATT"], conv_yaw=v["EKF_CONV_YAW"], conv_vel=v["EKF_CONV_VEL"],
+        conv_pos=v["EKF_CONV_POS"], conv_gps_t=v["EKF_CONV_GPS_T"], conv_ratio=v["EKF_CONV_RATIO"],
+        gyr_max=v["EKF_GYR_MAX"], acc_max=v["EKF_ACC_MAX"], dt_max=v["EKF_DT_MAX"])
+
+
+def estimator_vector_from(values: Mapping[str, Value]) -> np.ndarray:
+    """The estimator's configuration vector (NEC, EC_* indices) from parameter values."""
+    return estimator_config_from(values).vector()

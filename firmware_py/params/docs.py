@@ -25,6 +25,7 @@ GROUP_TITLES = {
     "FS": "Failsafes",
     "COM": "Arming",
     "SYS": "System",
+    "EKF": "State estimator (error-state EKF, docs/estimator.md)",
 }
 
 _INTRO = """\
@@ -38,7 +39,7 @@ Set them on the command line with `--param NAME=VALUE` (repeatable; an enumerati
 name, `--param RECONF_MODE=scaling`) and `--params-file PATH` (the JSON the autopilot saves),
 or over MAVLink with PARAM_SET. Floats are float32 on the wire; the core reads each as the
 shortest decimal that rounds to it (1.33 stays 1.33). Defaults come from the code
-(`CoreConfig`, the `default` gains, `NavSettings`, `FailsafeSettings`).
+(`CoreConfig`, the `default` gains, `NavSettings`, `FailsafeSettings`, `EstimatorConfig`).
 
 - x and y share their position gains; the observer has one parameter per group (velocity,
   body rate), the paper's own split of K. A configuration the table cannot hold (x ≠ y, a

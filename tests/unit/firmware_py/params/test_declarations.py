@@ -7,8 +7,10 @@ from dataclasses import fields
 import pytest
 
 from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, CoreConfig, load_gains
+from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.params import declarations
-from firmware_py.params.binding import failsafe_settings_from, nav_settings_from, values_from_core
+from firmware_py.params.binding import (estimator_config_from, failsafe_settings_from, nav_settings_from,
+                                        values_from_core)
 from firmware_py.params.declarations import BY_NAME, PARAMS, VALUE_NAMES
 from firmware_py.params.settings import FailsafeAction, FailsafeSettings, NavSettings, PlantAction
 
@@ -19,11 +21,12 @@ TABLE_ONLY = {"LOOP_RATE", "COM_ARM_CHECKS", "SYS_FAILURE_EN"}
 
 def disagreements(defaults: dict[str, float | int]) -> list[str]:
     """Where declared defaults (by name) differ from CoreConfig(gains=load_gains("default")),
-    NavSettings() and FailsafeSettings(), one line each."""
+    NavSettings(), FailsafeSettings() and EstimatorConfig(), one line each."""
     core = values_from_core(CoreConfig(gains=load_gains("default")))
     out = [f"{name} = {defaults[name]!r} declared, {value!r} in CoreConfig"
            for name, value in core.items() if defaults[name] != value]
-    for settings, read in ((NavSettings(), nav_settings_from), (FailsafeSettings(), failsafe_settings_from)):
+    for settings, read in ((NavSettings(), nav_settings_from), (FailsafeSettings(), failsafe_settings_from),
+                           (EstimatorConfig(), estimator_config_from)):
         declared = read(defaults)
         out += [f"{type(settings).__name__}.{f.name} = {getattr(declared, f.name)!r} declared, "
                 f"{getattr(settings, f.name)!r} in the code"
@@ -46,8 +49,8 @@ def test_a_declared_default_unlike_the_codes_is_named():
 
 def test_every_default_but_the_table_only_ones_has_an_owner_in_the_code():
     core = set(values_from_core(CoreConfig(gains=load_gains("default"))))
-    bound = {n for n in DEFAULTS if n.split("_")[0] in ("MIS", "NAV", "RTL", "FS")}
-    assert len(bound) == len(fields(NavSettings)) + len(fields(FailsafeSettings))
+    bound = {n for n in DEFAULTS if n.split("_")[0] in ("MIS", "NAV", "RTL", "FS", "EKF")}
+    assert len(bound) == len(fields(NavSettings)) + len(fields(FailsafeSettings)) + len(fields(EstimatorConfig))
     assert core | bound | TABLE_ONLY == set(DEFAULTS) and not core & bound
 
 

@@ -176,3 +176,13 @@ def test_markdown_has_every_parameter_and_the_doc_is_current(tmp_path):
     assert (tmp_path / "p.md").read_text(encoding="utf-8") == text
     assert DOC.read_text(encoding="utf-8") == text, \
         "docs/parameters.md is stale: python -m firmware_py.params.docs --markdown docs/parameters.md"
+
+
+def test_estimator_parameters_build_its_configuration_vector():
+    from firmware_py.core.estimator_config import EstimatorConfig
+    from firmware_py.core.estimator_state import EC_GPS_DELAY, EC_GPS_P_GATE, NEC
+    from firmware_py.params.binding import estimator_config_from, estimator_vector_from
+    assert estimator_config_from({}) == EstimatorConfig()
+    v = estimator_vector_from({"EKF_GPS_DELAY": 0.2, "EKF_GPS_P_GATE": 3.0})
+    assert v.shape == (NEC,) and v[EC_GPS_DELAY] == 0.2 and v[EC_GPS_P_GATE] == 3.0
+    np.testing.assert_array_equal(estimator_vector_from(DEFAULTS), EstimatorConfig().vector())
