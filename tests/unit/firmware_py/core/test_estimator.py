@@ -210,7 +210,7 @@ def circle_flown(circle):
 
 
 def test_circle_converges_from_10_degrees_and_1_m(circle, circle_flown):
-    # measured (seed 1): attitude 0.31°, horizontal velocity 0.083 m/s, position 0.25 m (3D)
+    # measured (seed 1): attitude 0.15°, horizontal velocity 0.066 m/s, position 0.26 m (3D)
     est, log = circle_flown
     e = errors(circle, log, CONVERGED_AFTER)
     print("circle errors after convergence:", e)
@@ -220,7 +220,7 @@ def test_circle_converges_from_10_degrees_and_1_m(circle, circle_flown):
 
 
 def test_biases_are_recovered(circle, circle_flown):
-    # measured: gyro within 5e-4 rad/s, accel within 0.02 m/s² of the truth (0.01 rad/s, 0.2 m/s²)
+    # measured: gyro within 3e-4 rad/s, accel within 0.011 m/s² of the truth (0.01 rad/s, 0.2 m/s²)
     est, _ = circle_flown
     gyro_err = np.abs(est.gyro_bias - circle.bg[-1])
     accel_err = np.abs(est.accel_bias - circle.ba[-1])
@@ -229,7 +229,7 @@ def test_biases_are_recovered(circle, circle_flown):
 
 
 def test_the_delayed_horizon_beats_fusing_the_old_fix_as_current(circle, circle_flown):
-    # measured: position 0.25 m (latency handled) against 0.35 m (the 120 ms-old fix as current)
+    # measured: position 0.26 m (latency handled) against 0.34 m (the 120 ms-old fix as current)
     _, log = circle_flown
     _, log_as_current = flown(circle, EstimatorConfig(gps_delay_s=0.0))
     handled, as_current = errors(circle, log, CONVERGED_AFTER), errors(circle, log_as_current, CONVERGED_AFTER)
@@ -251,7 +251,7 @@ def test_hover_and_yaw_spin_from_their_own_alignment(kind):
     # In hover a tilt error and a horizontal accel bias are one unobservable direction (the
     # filter's own tilt std stays ~1°, bounded by EKF_ABIAS_INIT): it starts from its own
     # alignment, as the vehicle does, and the bounds are looser than on the circle.
-    # measured: hover 0.56°, 0.056 m/s, 0.29 m; spin 0.10°, 0.058 m/s, 0.31 m
+    # measured: hover 0.69°, 0.056 m/s, 0.23 m; spin 0.10°, 0.058 m/s, 0.25 m
     flight = fly(kind, 30.0, seed=4)
     est = self_aligned(flight)
     log: list = []
