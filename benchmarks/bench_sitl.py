@@ -127,7 +127,7 @@ def per_period_costs(n: int = 20000) -> dict:
         node.datagrams_to_send()
         c3 = clock()
         act = hil.encode_actuators(mav_a, t_usec, w, af.omega_max_rad_s, True, True)
-        _, _, _, w_cmd, _, _ = hil.decode_actuators(act, af.omega_max_rad_s)
+        _, _, _, w_cmd, _, _, _ = hil.decode_actuators(act, af.omega_max_rad_s)
         c4 = clock()
         plant.step(w_cmd)
         c5 = clock()

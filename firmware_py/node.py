@@ -43,6 +43,7 @@ from firmware_py.frames import Home
 from firmware_py.mavlink import hil, modes, telemetry
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
 from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.hil_sensors import HilGps, decode_hil_gps, decode_hil_sensor
 from firmware_py.mavlink.link import Addr, Link, signing_timestamp
 from firmware_py.mavlink.mission import CurrentChanged, MissionCleared, MissionProtocol, MissionUploaded
 from firmware_py.mavlink.params import ParamChanged, ParamProtocol, ParamTable
@@ -79,14 +80,15 @@ class _PendingPlantCommand:
     tries: int
 
 
-_TRUTH_ID = aftc.MAVLINK_MSG_ID_AFTC_PLANT_TRUTH
+_TRUTH_IDS = (aftc.MAVLINK_MSG_ID_AFTC_PLANT_TRUTH, aftc.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
 
 
 def _is_plant_truth(frame: bytes, sysid: int) -> bool:
-    """One unsigned MAVLink 2 AFTC_PLANT_TRUTH frame from our plant (by its header alone)."""
+    """One unsigned MAVLink 2 AFTC_PLANT_TRUTH or HIL_STATE_QUATERNION frame from our plant
+    (by its header alone: the autopilot never decodes the plant's truth, it relays it)."""
     return (len(frame) > 12 and frame[0] == 0xFD and frame[2] == 0 and len(frame) == frame[1] + 12
             and frame[5] == sysid and frame[6] == hil.PLANT_COMPID
-            and frame[7] | frame[8] << 8 | frame[9] << 16 == _TRUTH_ID)
+            and frame[7] | frame[8] << 8 | frame[9] << 16 in _TRUTH_IDS)
 
 
 class AutopilotNode:
@@ -125,7 +127,8 @@ class AutopilotNode:
         self._housekept = -math.inf
         self._last_mode, self._last_armed_sent = None, None
         self.stats = {"states": 0, "stale_states": 0, "bad_states": 0, "foreign": 0,
-                      "relayed": 0, "routed_to_plant": 0}
+                      "relayed": 0, "routed_to_plant": 0, "stale_gps": 0}
+        self._gps_usec = -1
         for c, handler in Commander(self.vehicle, self.mission.set_current).handlers().items():
             self.commands.register(c, handler)
         for c in PLANT_COMMANDS:
@@ -231,14 +234,19 @@ class AutopilotNode:
         except ValueError:
             self.stats["bad_states"] += 1
             return
-        if fast is not None:                        # the lockstep hot path: one ODOMETRY frame
+        if fast is None:                            # realistic sensors: HIL_SENSOR, HIL_GPS
+            fast = self._decode_sensors(data)
+        if fast is not None:                        # the lockstep hot path: one state frame
             sysid, compid, t_usec, x = fast
             if (sysid, compid) != (self.cfg.sysid, hil.PLANT_COMPID):
                 self.stats["foreign"] += 1
                 return
             self.plant_addr = addr
             self.hil.stats.received += 1
-            self._on_state(t_usec, x, wall)
+            if isinstance(x, HilGps):
+                self._on_gps(x)
+            else:
+                self._on_state(t_usec, x, wall)
             return
         if _is_plant_truth(data, self.cfg.sysid):
             # relayed as it came, never decoded: the autopilot does not read the plant's truth
@@ -272,22 +280,49 @@ class AutopilotNode:
                     for dest in link.destinations(wall):
                         self._out.append((link, link.relay(frame), dest))
 
-    def _on_state(self, t_usec: int, x: np.ndarray, wall: float) -> None:
+    def _decode_sensors(self, data: bytes):
+        """(sysid, compid, time_usec, HilSensor or HilGps) of a lone sensor frame, or None."""
+        got = decode_hil_sensor(data) or decode_hil_gps(data, self.cfg.home)
+        if got is None:
+            return None
+        sysid, compid, m = got
+        return sysid, compid, m.time_usec, m
+
+    def _on_gps(self, fix: HilGps) -> None:
+        if fix.time_usec <= self._gps_usec or fix.fix_type < aftc.GPS_FIX_TYPE_3D_FIX:
+            self.stats["stale_gps"] += 1              # a resent period's fix, or no 3D fix
+            return
+        self._gps_usec = fix.time_usec
+        self.vehicle.gps(fix.pos_enu, fix.vel_enu, fix.eph_m, fix.epv_m)
+
+    def _measure(self, t: float, m) -> np.ndarray | None:
+        """The state to fly on: ODOMETRY's as it is, HIL_SENSOR's through the estimator."""
+        if isinstance(m, np.ndarray):
+            return m
+        return self.vehicle.estimate(t, m.gyro, m.accel, m.mag, m.pressure_alt_m, m.fields_updated)
+
+    def _on_state(self, t_usec: int, x, wall: float) -> None:
         v = self.vehicle
         self.stats["states"] += 1
         self._last_state_wall = wall
         if not v.plant_ok:
             self._plant_back(t_usec)
         if not self.cfg.lockstep:
-            self._newest = (t_usec, x)
+            est = self._measure((t_usec + self._t_offset_usec) / 1e6, x)
+            if est is not None:
+                self._newest = (t_usec, est)
             return
-        if v.armed and self._last_armed and t_usec == self._last_t_usec:
+        same, sensors = t_usec == self._last_t_usec, not isinstance(x, np.ndarray)
+        if same and v.armed and self._last_armed or same and sensors and v.armed == self._last_armed:
             self.stats["stale_states"] += 1          # a resend: answer again, do not re-run
         elif v.armed and t_usec < self._last_t_usec:
             self.stats["stale_states"] += 1
             return
         else:
-            self._w = v.control((t_usec + self._t_offset_usec) / 1e6, x).copy()
+            t = (t_usec + self._t_offset_usec) / 1e6
+            # an estimator never takes a sample twice: armed on a resent one, fly its estimate
+            est = v.x if same and sensors else self._measure(t, x)
+            self._w = v.control(t, est).copy() if est is not None else np.zeros(4)
             self._last_t_usec, self._last_armed = t_usec, v.armed
             self.ticks += 1
         self._send_actuators(t_usec)
@@ -337,7 +372,7 @@ class AutopilotNode:
         if self.plant_addr is None:
             return
         frame = hil.encode_actuators(self.hil.mav, t_usec, self._w, self.cfg.airframe.omega_max_rad_s,
-                                     self.vehicle.armed, self.cfg.lockstep)
+                                     self.vehicle.armed, self.cfg.lockstep, settling=self.vehicle.settling)
         self._answer.append((self.hil, frame, self.plant_addr))
 
     def _to_plant(self, frame: bytes) -> None:

@@ -40,10 +40,12 @@ import numpy as np
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.config import CoreConfig
+from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
 from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
+from firmware_py.estimation import StateEstimation
 from firmware_py.frames import Home
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.mission import MissionItem
@@ -52,7 +54,8 @@ from firmware_py.nav.path import (Path, goto_path, hold_path, land_path, mission
                                   takeoff_path)
 from firmware_py.nav.plan import NavItem, PlanError, plan_from_items
 from firmware_py.mavlink.params import ParamTable
-from firmware_py.params.binding import core_config_from, failsafe_settings_from, nav_settings_from
+from firmware_py.params.binding import (core_config_from, estimator_config_from, failsafe_settings_from,
+                                       nav_settings_from)
 from firmware_py.params.settings import FailsafeSettings, NavSettings, PlantAction
 
 MAX_TILT_TO_ARM = 0.35           # rad: refuse to arm a vehicle lying on its side
@@ -74,6 +77,7 @@ class VehicleConfig:
     home: Home = field(default_factory=Home)
     control_hz: float = 500.0
     arm_checks: bool = True
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
 
 def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> VehicleConfig:
@@ -82,7 +86,7 @@ def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> Vehicle
     return VehicleConfig(core=core_config_from(values), airframe=airframe,
                          nav=nav_settings_from(values), failsafe=failsafe_settings_from(values),
                          home=home, control_hz=float(values["LOOP_RATE"]),
-                         arm_checks=bool(values["COM_ARM_CHECKS"]))
+                         arm_checks=bool(values["COM_ARM_CHECKS"]), estimator=estimator_config_from(values))
 
 
 class Vehicle:
@@ -121,6 +125,7 @@ class Vehicle:
         self._REF = np.zeros((1, NREF))
         self._W = np.zeros((1, 4))
         self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
+        self.estimation: StateEstimation | None = None   # flying on sensors (estimation.py)
 
     # ---- the control period -------------------------------------------------
     def control(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -148,6 +153,35 @@ class Vehicle:
         self._landing_check(x)
         self._fault_check()
         return self._w
+
+    def sense(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray:
+        """One control period on the sensors (HIL_SENSOR): the estimator's state, then
+        `control` on it; rotors at rest until the estimator has a state."""
+        x = self.estimate(t, gyro, accel, mag, pressure_alt_m, fields)
+        if x is not None:
+            return self.control(t, x)
+        self._w[:] = 0.0
+        return self._w
+
+    def estimate(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray | None:
+        """The estimator's step on one sensor sample: the state to fly on, None before alignment."""
+        if self.estimation is None:
+            self.estimation = StateEstimation(self.cfg.estimator)
+        if not self.plant_ok:
+            self.plant_regained()
+        self.t = float(t)
+        return self.estimation.step(t, gyro, accel, mag, pressure_alt_m, fields)
+
+    def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
+        """A GPS fix (HIL_GPS) that has just arrived: fused with the next sensor period."""
+        if self.estimation is None:
+            self.estimation = StateEstimation(self.cfg.estimator)
+        self.estimation.gps(pos_enu, vel_enu, eph_m, epv_m)
+
+    @property
+    def settling(self) -> bool:
+        """On the ground waiting for the estimator to converge (lockstep: keep time running)."""
+        return not self.armed and self.estimation is not None and self.estimation.settling
 
     def warm_up(self) -> None:
         """Run the compiled core once on a scratch state (loading its cache takes ~0.5 s)."""
@@ -231,6 +265,10 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         x = self.x
+        if self.estimation is not None:
+            ok, why = self.estimation.ready()
+            if not ok:
+                return why
         if x is None or not self.plant_ok:
             return "no vehicle state (plant not running?)"
         if abs(x[X_PHI]) > MAX_TILT_TO_ARM or abs(x[X_THETA]) > MAX_TILT_TO_ARM:
@@ -488,7 +526,8 @@ class Vehicle:
             detection_time_s=float(self.cstate.fdi[0, T_DETECT]) if detected else math.nan,
             reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
-            speed_mps=self.speed, load=0.0)
+            speed_mps=self.speed, load=0.0,
+            estimator=None if self.estimation is None else self.estimation.status())
 
     def mission_state(self) -> tuple[int, int]:
         """(MISSION_STATE, mission_mode) for MISSION_CURRENT: mode 1 in mission mode, else 2."""

@@ -42,7 +42,7 @@ class EstimatorConfig:
     head_noise: float = 0.05            # rad, magnetic heading std
     hdg_gate: float = 2.6
     mag_delay_s: float = 0.0
-    mag_decl: float = 0.0               # rad, magnetic declination (east of true north > 0)
+    mag_decl: float = 0.05585           # rad, declination at the default home (3.2 deg E; PX4 looks it up in its WMM table)
     noaid_tout_s: float = 5.0           # no GPS fused this long: the aiding-timeout flag, reset on return
     init_att: float = 0.1               # rad, initial roll/pitch std after alignment (yaw: 2x)
     init_vel: float = 0.5               # m/s, initial velocity std

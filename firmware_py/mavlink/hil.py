@@ -25,6 +25,9 @@ from firmware_py.mavlink.fastframe import FrameCodec
 NAN21 = [math.nan] * 21
 LOCKSTEP = aftc.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 ARMED = aftc.MAV_MODE_FLAG_SAFETY_ARMED
+# Ours (HIL_ACTUATOR_CONTROLS_FLAGS defines bit 0 only): the autopilot's estimator is still
+# settling on the ground, so a lockstep plant keeps its clock running while disarmed.
+SETTLING = 1 << 8
 N_CONTROLS = 16
 
 
@@ -51,15 +54,15 @@ def state_from_odometry(msg, psi_near: float | None = None) -> np.ndarray:
     return state_from_ned(ned, psi_near)
 
 
-def actuator_message(time_usec: int, w_cmd, w_max: float, armed: bool,
-                     lockstep: bool) -> aftc.MAVLink_hil_actuator_controls_message:
+def actuator_message(time_usec: int, w_cmd, w_max: float, armed: bool, lockstep: bool,
+                     settling: bool = False) -> aftc.MAVLink_hil_actuator_controls_message:
     """Rotor speed commands (rad/s, 4) as HIL_ACTUATOR_CONTROLS."""
     controls = [0.0] * N_CONTROLS
     for i in range(4):
         controls[i] = min(1.0, max(0.0, float(w_cmd[i]) / w_max))
     mode = ARMED if armed else 0
     return aftc.MAVLink_hil_actuator_controls_message(
-        int(time_usec), controls, mode, LOCKSTEP if lockstep else 0)
+        int(time_usec), controls, mode, (LOCKSTEP if lockstep else 0) | (SETTLING if settling else 0))
 
 
 def rotor_commands(msg, w_max: float) -> np.ndarray:
@@ -73,6 +76,10 @@ def rotor_commands(msg, w_max: float) -> np.ndarray:
 
 def is_armed(msg) -> bool:
     return bool(msg.mode & ARMED)
+
+
+def is_settling(msg) -> bool:
+    return bool(msg.flags & SETTLING)
 
 # The plant is a component of the vehicle's system (same system id).
 PLANT_COMPID = aftc.MAV_COMP_ID_USER1
@@ -109,15 +116,17 @@ def decode_odometry(frame: bytes, psi_near: float | None = None):
     return sysid, compid, v[0], state_from_ned(ned, psi_near)
 
 
-def encode_actuators(mav, time_usec: int, w_cmd, w_max: float, armed: bool, lockstep: bool) -> bytes:
+def encode_actuators(mav, time_usec: int, w_cmd, w_max: float, armed: bool, lockstep: bool,
+                     settling: bool = False) -> bytes:
     """Same bytes as actuator_message(...).pack(mav) (mav unsigned)."""
     u = [min(1.0, max(0.0, float(w_cmd[i]) / w_max)) for i in range(4)]
-    return _ACTUATORS.encode(mav, (int(time_usec), LOCKSTEP if lockstep else 0, *u, *_ZEROS12,
-                                   ARMED if armed else 0))
+    flags = (LOCKSTEP if lockstep else 0) | (SETTLING if settling else 0)
+    return _ACTUATORS.encode(mav, (int(time_usec), flags, *u, *_ZEROS12, ARMED if armed else 0))
 
 
 def decode_actuators(frame: bytes, w_max: float):
-    """(sysid, compid, time_usec, rotor commands (4), armed, lockstep) of a lone frame, or None."""
+    """(sysid, compid, time_usec, rotor commands (4), armed, lockstep, settling) of a lone
+    frame, or None."""
     got = _ACTUATORS.decode(frame)
     if got is None:
         return None
@@ -126,4 +135,4 @@ def decode_actuators(frame: bytes, w_max: float):
     for i in range(4):
         u = v[2 + i]
         w[i] = 0.0 if not math.isfinite(u) else min(1.0, max(0.0, u)) * w_max
-    return sysid, compid, v[0], w, bool(v[18] & ARMED), bool(v[1] & LOCKSTEP)
+    return sysid, compid, v[0], w, bool(v[18] & ARMED), bool(v[1] & LOCKSTEP), bool(v[1] & SETTLING)

@@ -57,6 +57,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "AFTC_FAULT_STATUS": 10.0,
     "AFTC_CONTROL": 10.0,
     "NAMED_VALUE_FLOAT": 2.0,
+    "ESTIMATOR_STATUS": 2.0,
 }
 
 _ID_OF = {cls.msgname: cls.id for cls in aftc.mavlink_map.values()}
@@ -74,7 +75,7 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     aftc.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE", "ATTITUDE_QUATERNION"),
     aftc.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
     # ArduPilot's diagnostics stream (EKF status, vibration, ESC telemetry)
-    aftc.MAV_DATA_STREAM_EXTRA3: ("AFTC_FAULT_STATUS", "NAMED_VALUE_FLOAT"),
+    aftc.MAV_DATA_STREAM_EXTRA3: ("AFTC_FAULT_STATUS", "NAMED_VALUE_FLOAT", "ESTIMATOR_STATUS"),
 }
 DATA_STREAMS[aftc.MAV_DATA_STREAM_ALL] = tuple(n for names in DATA_STREAMS.values() for n in names)
 

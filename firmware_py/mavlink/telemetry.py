@@ -119,6 +119,7 @@ class VehicleSnapshot:
     speed_mps: float              # current horizontal speed setpoint (mission speed)
     load: float                   # control-loop CPU load 0..1
     intended_mode: str | None = None   # mode last commanded by the user, if not `mode`
+    estimator: dict | None = None      # ESTIMATOR_STATUS fields when flying on sensors, else None
 
     def __post_init__(self) -> None:
         # A bad name would otherwise only fail inside a builder, at message rate.
@@ -221,6 +222,16 @@ def sys_status(snap: VehicleSnapshot) -> list[Message]:
         present, enabled, health, _int(snap.load * 1000, 0, 1000),
         UINT16_MAX, -1, -1,                      # battery voltage, current, remaining: not sent
         0, 0, 0, 0, 0, 0)]
+
+
+def estimator_status(snap: VehicleSnapshot) -> list[Message]:
+    """ESTIMATOR_STATUS of the EKF (none when the vehicle flies on the plant's exact state)."""
+    e = snap.estimator
+    if e is None:
+        return []
+    return [aftc.MAVLink_estimator_status_message(
+        _us(snap.time_s), e["flags"], e["vel_ratio"], e["pos_horiz_ratio"], e["pos_vert_ratio"],
+        e["mag_ratio"], e["hagl_ratio"], e["tas_ratio"], e["pos_horiz_accuracy"], e["pos_vert_accuracy"])]
 
 
 def attitude(snap: VehicleSnapshot) -> list[Message]:
@@ -368,6 +379,7 @@ BUILDERS: dict[str, Callable[[VehicleSnapshot], list[Message]]] = {
     "AFTC_FAULT_STATUS": aftc_fault_status,
     "AFTC_CONTROL": aftc_control,
     "NAMED_VALUE_FLOAT": named_value_float,
+    "ESTIMATOR_STATUS": estimator_status,
 }
 
 

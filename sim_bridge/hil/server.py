@@ -6,13 +6,20 @@ out goes to the autopilot, which routes acks and plant truth on to ground statio
 
 Lockstep: the plant sends ODOMETRY(t) and waits for the autopilot's
 HIL_ACTUATOR_CONTROLS with time_usec == t (from system `sysid`, component 1), steps
-one period with its rotor commands and sends ODOMETRY(t + dt) at once. Choices:
+one period with its rotor commands and sends ODOMETRY(t + dt) at once. With realistic
+sensors (world.py) the state is what PX4's simulators send instead: the period's HIL_GPS
+fixes (those delivered at t, their latency past; time_usec t as Gazebo's bridge sends it),
+then HIL_SENSOR(t), the lockstep message; and HIL_STATE_QUATERNION (ground truth, for logs
+only) with the plant truth. Choices:
 - An unanswered state is resent every `resend_s` (that is also how the plant waits
   for an autopilot that is not up yet); answers with another time_usec are stale,
   counted and ignored.
 - Disarmed (or before any actuator message) and LANDED: time stands still, nothing to
   simulate; the state is repeated every `idle_s` so the autopilot keeps running and
-  an armed flight starts at a deterministic time. Commands are still answered.
+  an armed flight starts at a deterministic time. Commands are still answered. Unless
+  the autopilot flags its answer SETTLING (its estimator is converging on the ground):
+  then the clock runs, the sensors with it, until the estimator is ready, at a simulated
+  time the sensors alone decide.
 - Disarmed means rotors commanded to 0 whatever the controls say (as PX4's Gazebo
   bridge), so a vehicle disarmed in the air falls.
 
@@ -37,7 +44,8 @@ import numpy as np
 
 from firmware_py.mavlink.command import CommandDispatcher
 from firmware_py.mavlink.dialect import aftc
-from firmware_py.mavlink.hil import (PLANT_COMPID, decode_actuators, encode_odometry, is_armed,
+from firmware_py.mavlink.hil_sensors import encode_hil_gps, encode_hil_sensor, encode_hil_state
+from firmware_py.mavlink.hil import (PLANT_COMPID, decode_actuators, encode_odometry, is_armed, is_settling,
                                      rotor_commands)
 from firmware_py.mavlink.wire import statustext
 from sim_bridge.plant import dynamics
@@ -75,6 +83,7 @@ class HilServer:
         self._out: list[bytes] = []
         self._w_cmd = np.zeros(4)
         self._next_truth = 0
+        self._sensor_t, self._sensor_out = -1, []
         self._last_send: float | None = None     # wall time of the last ODOMETRY
         self._answered = False                   # lockstep: current state answered (idle)
         self._start = 0.0                        # real time: wall time of step 0
@@ -92,11 +101,11 @@ class HilServer:
     def receive_datagram(self, data: bytes, now: float) -> None:
         fast = decode_actuators(data, self._w_max)           # the lockstep hot path
         if fast is not None:
-            sysid, compid, t_usec, w, armed, _ = fast
+            sysid, compid, t_usec, w, armed, _, settling = fast
             if (sysid, compid) != (self.sysid, AUTOPILOT_COMPID):
                 self.counters["foreign"] += 1
             else:
-                self._on_actuators(t_usec, w, armed, now)
+                self._on_actuators(t_usec, w, armed, now, settling)
             return
         try:
             msgs = self._rx.parse_buffer(data) or []
@@ -158,9 +167,10 @@ class HilServer:
             self._report()
 
     def _actuators(self, msg, now: float) -> None:
-        self._on_actuators(msg.time_usec, rotor_commands(msg, self._w_max), is_armed(msg), now)
+        self._on_actuators(msg.time_usec, rotor_commands(msg, self._w_max), is_armed(msg), now,
+                           is_settling(msg))
 
-    def _on_actuators(self, t_usec: int, w, armed: bool, now: float) -> None:
+    def _on_actuators(self, t_usec: int, w, armed: bool, now: float, settling: bool = False) -> None:
         if self.lockstep and t_usec != self.plant.time_usec:
             self.counters["stale"] += 1
             return
@@ -168,7 +178,7 @@ class HilServer:
         self._w_cmd = w if armed else np.zeros(4)
         if not self.lockstep:
             self._last_command = now
-        elif self.done or (not armed and self.plant.status[0] == dynamics.LANDED):
+        elif self.done or (not armed and not settling and self.plant.status[0] == dynamics.LANDED):
             self._answered = True
         else:
             self._step(now)
@@ -180,12 +190,27 @@ class HilServer:
 
     def _send_state(self, now: float) -> None:
         t = self.plant.time_usec
-        self._out.append(encode_odometry(self._tx, t, self.plant.measured()))
+        if self.plant.sensors is None:
+            self._out.append(encode_odometry(self._tx, t, self.plant.measured()))
+        else:
+            self._out += self._sensor_frames(t)
         self.counters["states_sent"] += 1
         self._last_send, self._answered = now, False
         self._report(periodic=t >= self._next_truth)
         if t >= self._next_truth:
             self._next_truth = (t // self._truth_period + 1) * self._truth_period
+
+    def _sensor_frames(self, t: int) -> list[bytes]:
+        """The period's HIL_GPS fixes then HIL_SENSOR (a resend repeats them unchanged)."""
+        if self._sensor_t != t:
+            p, r = self.plant, self.plant.reading
+            frames = [encode_hil_gps(self._tx, t, f.pos_enu, f.vel_enu, p.sensors.home, eph_m=f.eph_m,
+                                     epv_m=f.epv_m, fix_type=f.fix_type, satellites=f.satellites)
+                      for f in p.gps_fixes]
+            frames.append(encode_hil_sensor(self._tx, t, r.accel, r.gyro, r.mag, r.abs_pressure_hpa,
+                                            r.pressure_alt_m, r.temperature_c, r.fields_updated))
+            self._sensor_t, self._sensor_out = t, frames
+        return self._sensor_out
 
     def _report(self, periodic: bool = False) -> None:
         """Plant truth if due or if faults changed, then the plant's fault messages."""
@@ -195,6 +220,10 @@ class HilServer:
             self._emit(aftc.MAVLink_aftc_plant_truth_message(
                 truth.time_usec, truth.effectiveness.tolist(), truth.rotor_speed.tolist(),
                 list(truth.fault_type), truth.stuck_mask, WIRE_STATUS[truth.status]))
+            p = self.plant
+            if p.sensors is not None:                      # ground truth for logs and metrics
+                self._out.append(encode_hil_state(self._tx, p.time_usec, p.state, p.sensors.home,
+                                                  p.specific_force[0]))
         for event in events:
             severity = aftc.MAV_SEVERITY_INFO if event.kind == "clear" else aftc.MAV_SEVERITY_WARNING
             for msg in statustext(event.text(), severity):

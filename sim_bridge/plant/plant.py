@@ -36,10 +36,12 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.frames import Home
 from firmware_py.core.state import NX, X_ATT, X_POS, X_PSI, X_RATE, X_VEL, X_X, X_Y, X_Z
 from sim_bridge.plant import dynamics, rigid_body
 from sim_bridge.plant.body_state import S_PZ, S_VEL
 from sim_bridge.plant.faults import FAULT_KINDS, MotorFault
+from sim_bridge.plant.sensors import REALISTIC, Sensors
 from sim_bridge.plant.wind import Wind
 from sim_bridge.plant.world import PAPER, World
 
@@ -103,7 +105,7 @@ class Plant:
     def __init__(self, airframe: Airframe | None = None, *, x0=None, period_usec: int = 2000,
                  substeps: int = 2, faults: Iterable[MotorFault] = (), noise=None,
                  noise_seed: int = 0, crash_speed_mps: float = 3.0, crash_angle_rad: float = 0.8,
-                 world: World = PAPER, vehicle: int = 0):
+                 world: World = PAPER, vehicle: int = 0, home: Home | None = None):
         if int(period_usec) != period_usec or period_usec < 1:
             raise ValueError("period must be a whole number of microseconds >= 1")
         if int(substeps) != substeps or substeps < 1:
@@ -125,6 +127,13 @@ class Plant:
             self.S = rigid_body.body_state_of(self.X[0])[None].copy()
             self.wind = np.zeros((1, 3))
             self.specific_force = np.zeros((1, 3))
+            if self.X[0, X_Z] <= 0.0:
+                self.specific_force[0, 2] = self.body.gravity_mps2        # resting on its legs
+        self.sensors = None                 # realistic: IMU, magnetometer, barometer, GPS
+        self.reading = None                 # the period's HIL_SENSOR content
+        self.gps_fixes: list = []           # fixes delivered this period (HIL_GPS)
+        if world.sensors == "realistic":
+            self.sensors = Sensors(REALISTIC, dt=self.dt, seed=world.sensor_seed, vehicle=vehicle, home=home)
         self._wind = Wind(world.wind, seed=world.wind_seed, vehicle=vehicle) if world.windy else None
         self.W = np.zeros((1, 4))
         self._w_cmd = np.zeros((1, 4))
@@ -235,4 +244,7 @@ class Plant:
 
     def _measure(self) -> None:
         x = self.X[0]
+        if self.sensors is not None:
+            self.reading = self.sensors.step(self.time_usec, x, self.specific_force[0])
+            self.gps_fixes = self.sensors.due(self.time_usec)
         self._meas = x.copy() if self._noise is None else x + self._noise * self._rng.standard_normal(NX)

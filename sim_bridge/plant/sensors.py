@@ -80,10 +80,13 @@ class SensorParams:
     baro_rate_hz: float = 50.0
     gps_rate_hz: float = 5.0
     gps_latency_s: float = 0.12               # delivered this long after the fix's time of validity
-    gps_noise_h_m: float = 0.6                # m, white per fix, per horizontal axis
-    gps_noise_v_m: float = 0.6                # m, white per fix, vertical
-    gps_drift_h_m: float = 0.8                # m, stationary sigma of the correlated error
-    gps_drift_v_m: float = 0.8                # m
+    # The error a fix carries (0.36 m horizontal, 0.58 m vertical per axis RMS), below the
+    # accuracy it reports (eph, epv): receivers report conservatively, and PX4's Gazebo model
+    # (eph = epv = 1 m reported, millimetres of actual error) is the far end of that.
+    gps_noise_h_m: float = 0.3                # m, white per fix, per horizontal axis
+    gps_noise_v_m: float = 0.5                # m, white per fix, vertical
+    gps_drift_h_m: float = 0.2                # m, stationary sigma of the correlated error
+    gps_drift_v_m: float = 0.3                # m
     gps_drift_tau_s: float = 60.0             # s, its correlation time
     gps_vel_noise_h_mps: float = 0.1          # m/s, white per fix
     gps_vel_noise_v_mps: float = 0.2          # m/s

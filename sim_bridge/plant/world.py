@@ -11,7 +11,8 @@ from the autopilot's model, and the wind. One value, the same flags in every run
 
 The paper's world (`PAPER`: paper plant, ideal sensors, no uncertainty, no wind) is what
 `aftc reproduce` pins. Choices: the paper plant cannot feel wind (its drag is on the ground
-speed, and eqs 1-11 have no air-relative velocity), so wind asks for the 6-DOF plant; on the
+speed, and eqs 1-11 have no air-relative velocity), so wind asks for the 6-DOF plant, and so do
+realistic sensors (an accelerometer reads the rigid body's specific force); on the
 paper plant an uncertainty draw applies what its model has (mass, inertia, the mean of the
 per-motor b and d, the arm, the mean motor time constant).
 """
@@ -53,6 +54,9 @@ class World:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
         if self.plant == "paper" and self.windy:
             raise ValueError("wind needs --plant 6dof: the paper's model has no air-relative velocity")
+        if self.plant == "paper" and self.sensors == "realistic":
+            raise ValueError("--sensors realistic needs --plant 6dof: the paper's model gives no "
+                             "specific force for an accelerometer")
 
     @property
     def windy(self) -> bool:

@@ -301,10 +301,12 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
                     world=cfg.world) for i in range(n)]
     vehicles = [Vehicle(vcfg) for _ in range(n)]
     for v, p in zip(vehicles, plants):
-        v.control(0.0, p.measured())
+        _settle(v, p, cfg)
         reason = v.set_mission(tuple(cfg.mission)) or v.start_mission(0) or v.arm()
         if reason:
             raise ValueError(f"mission cannot be flown: {reason}")
+    first = [True] * n
+    t0 = plants[0].time_s              # the flight starts when the estimator is ready
     steps = int(round(cfg.duration_s * cfg.control_hz))
     every = int(round(cfg.control_hz / cfg.log_hz))
     log = _Log(steps, every, n)
@@ -314,13 +316,15 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
     completed, reason, k_end = True, "duration reached", steps
     for k in range(steps):
         for i, (v, p) in enumerate(zip(vehicles, plants)):
-            w = v.control(p.time_s, p.measured())
+            # armed on the sample the estimator settled on, the first period flies its estimate
+            w = v.control(p.time_s, v.x) if first[i] and p.sensors is not None else _period(v, p)
+            first[i] = False
             if k % every == 0:
                 log.put(i, p.X[0], v._ref, w, p.W[0], v._diag[0], p.eff[0])
             p.step(w)
             X[i], REF[i], status[i] = p.X[0], v._ref, p.status[0]
         if k % every == 0:
-            log.next_row(k / cfg.control_hz)
+            log.next_row(t0 + k / cfg.control_hz)
         why = _diverged(k, steps, X, REF, status, cfg)
         if why:
             completed, reason, k_end = False, why, k + 1
@@ -331,6 +335,32 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
                       t_detect=np.array([c.fdi[0, T_DETECT] for c in cs]),
                       isolated=np.array([c.isolated[0] for c in cs]),
                       f_est_final=np.array([c.f_filt[0] for c in cs]))
+
+
+SETTLE_MAX_S = 120.0       # simulated: an estimator not ready by then will not be
+
+
+def _period(v: Vehicle, p: Plant) -> np.ndarray:
+    """One control period of the Vehicle on what the Plant's sensors give, as over the HIL
+    link: the exact state (ODOMETRY), or the period's GPS fixes then HIL_SENSOR."""
+    if p.sensors is None:
+        return v.control(p.time_s, p.measured())
+    for f in p.gps_fixes:
+        v.gps(f.pos_enu, f.vel_enu, f.eph_m, f.epv_m)
+    r = p.reading
+    return v.sense(p.time_s, r.gyro, r.accel, r.mag, r.pressure_alt_m, r.fields_updated)
+
+
+def _settle(v: Vehicle, p: Plant, cfg: SimConfig) -> None:
+    """On the ground, disarmed, until the vehicle's estimator is ready (at once on the exact
+    state): the lockstep plant's clock runs while the autopilot says it is settling."""
+    w = _period(v, p)
+    while v.settling:
+        if p.time_s > SETTLE_MAX_S:
+            raise ValueError(f"the estimator did not converge within {SETTLE_MAX_S:g} s on the ground: "
+                             f"{v.estimation.ready()[1]}")
+        p.step(w)
+        w = _period(v, p)
 
 
 def initial_state_at(start) -> np.ndarray:

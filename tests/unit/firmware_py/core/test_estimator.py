@@ -26,7 +26,8 @@ from firmware_py.core.state import NX, X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_V
 DT = 0.002                                  # IMU at 500 Hz
 GPS_EVERY, BARO_EVERY, MAG_EVERY = 100, 10, 5
 GPS_DELAY = 0.12
-FIELD_ENU = np.array([0.0, 0.21, -0.43])    # Gauss: north and down, no declination
+DECL = EstimatorConfig().mag_decl            # the default home's declination (east of north)
+FIELD_ENU = np.array([0.21 * math.sin(DECL), 0.21 * math.cos(DECL), -0.43])   # Gauss
 BARO_OFFSET = 487.3                         # m: the baro reads an altitude above sea level
 
 

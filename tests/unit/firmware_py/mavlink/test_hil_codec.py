@@ -63,8 +63,8 @@ def test_fast_codec_is_byte_identical_to_pymavlink():
         ref.seq = (ref.seq + 1) % 256
         assert fast == slow
         w = rng.uniform(0, 600, 4)
-        fast = hil.encode_actuators(mav, 2000 * k, w, 523.0, k % 2 == 0, True)
-        slow = hil.actuator_message(2000 * k, w, 523.0, k % 2 == 0, True).pack(ref)
+        fast = hil.encode_actuators(mav, 2000 * k, w, 523.0, k % 2 == 0, True, settling=k % 3 == 0)
+        slow = hil.actuator_message(2000 * k, w, 523.0, k % 2 == 0, True, settling=k % 3 == 0).pack(ref)
         ref.seq = (ref.seq + 1) % 256
         assert fast == slow
 
@@ -90,5 +90,7 @@ def test_fast_decode_matches_pymavlink_and_rejects_what_it_must():
     nan.x = float("nan")
     with pytest.raises(ValueError):
         hil.decode_odometry(nan.pack(mav))
-    _, _, t, w, armed, lockstep = hil.decode_actuators(act, 523.0)
-    assert t == 5 and armed and lockstep and np.allclose(w, [100, 200, 300, 400], rtol=1e-6)
+    _, _, t, w, armed, lockstep, settling = hil.decode_actuators(act, 523.0)
+    assert t == 5 and armed and lockstep and not settling and np.allclose(w, [100, 200, 300, 400], rtol=1e-6)
+    act = hil.encode_actuators(mav, 5, [0, 0, 0, 0], 523.0, False, True, settling=True)
+    assert hil.decode_actuators(act, 523.0)[4:] == (False, True, True)

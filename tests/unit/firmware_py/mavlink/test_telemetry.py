@@ -52,8 +52,19 @@ def snapshot(**changes) -> VehicleSnapshot:
         residual=np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]),
         detected=True, isolated_mask=0b0001, detection_time_s=10.5, reconfig="addition",
         mission_seq=2, mission_total=5, mission_state=aftc.MISSION_STATE_ACTIVE,
-        home=HOME, plant_ok=True, gcs_ok=True, speed_mps=2.0, load=0.37)
+        home=HOME, plant_ok=True, gcs_ok=True, speed_mps=2.0, load=0.37, estimator=ESTIMATOR)
     return dataclasses.replace(base, **changes)
+
+
+ESTIMATOR = {"flags": 831, "vel_ratio": 0.1, "pos_horiz_ratio": 0.2, "pos_vert_ratio": 0.3, "mag_ratio": 0.4,
+             "hagl_ratio": 0.0, "tas_ratio": 0.0, "pos_horiz_accuracy": 0.5, "pos_vert_accuracy": 0.6}
+
+
+def test_estimator_status_is_the_ekfs_and_absent_on_the_exact_state():
+    m = one("ESTIMATOR_STATUS", snapshot())
+    assert m.time_usec == 12345678 and m.flags == 831
+    assert (m.vel_ratio, m.pos_horiz_ratio, m.mag_ratio, m.pos_vert_accuracy) == pytest.approx((0.1, 0.2, 0.4, 0.6))
+    assert BUILDERS["ESTIMATOR_STATUS"](snapshot(estimator=None)) == []
 
 
 # --- modes ---------------------------------------------------------------------------
@@ -307,9 +318,9 @@ def test_plant_lost_in_flight():
 
 
 def test_before_first_state():
-    snap = snapshot(x=None, plant_ok=False, armed=False, status="boot", mode="hold")
+    snap = snapshot(x=None, plant_ok=False, armed=False, status="boot", mode="hold", estimator=None)
     for name in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
-                 "GPS_RAW_INT", "VFR_HUD"):
+                 "GPS_RAW_INT", "VFR_HUD", "ESTIMATOR_STATUS"):
         assert BUILDERS[name](snap) == [], name
     assert BUILDERS["ATTITUDE"](snapshot(x=np.full(12, np.nan))) == []
     assert one("HEARTBEAT", snap).system_status == aftc.MAV_STATE_BOOT
@@ -317,7 +328,7 @@ def test_before_first_state():
     assert s.onboard_control_sensors_health & (aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO
                                                | aftc.MAV_SYS_STATUS_PREARM_CHECK) == 0
     for name in set(BUILDERS) - {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-                                 "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD"}:
+                                 "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "ESTIMATOR_STATUS"}:
         assert wire(BUILDERS[name](snap)), name
 
 

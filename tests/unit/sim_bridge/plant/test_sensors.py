@@ -185,8 +185,11 @@ def test_gps_error_and_baro_noise_statistics():
     assert np.std(baro) == pytest.approx(1.0, rel=0.05)
     S.sensors_run(DT_US, DT_US, 60, x, f, coef, st, out, bank.buf, bank.cur)      # fix of t=0 due
     err = out[:, O_GPS_POS:O_GPS_POS + 3]
-    total = math.hypot(S.REALISTIC.gps_noise_h_m, S.REALISTIC.gps_drift_h_m)     # = eph = 1 m
-    assert np.std(err, axis=0) == pytest.approx([total] * 3, rel=0.05)
+    p = S.REALISTIC
+    horizontal = math.hypot(p.gps_noise_h_m, p.gps_drift_h_m)          # white and correlated
+    vertical = math.hypot(p.gps_noise_v_m, p.gps_drift_v_m)
+    assert np.std(err, axis=0) == pytest.approx([horizontal, horizontal, vertical], rel=0.05)
+    assert horizontal < p.gps_eph_m and vertical < p.gps_epv_m             # reported conservatively
 
 
 def moving_truth(k: int, rng) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,75 @@
+"""The autopilot's state from its sensors: the EKF (core/estimator.py) fed as PX4 feeds EKF2.
+
+Every IMU sample (HIL_SENSOR, each control period) predicts; the magnetometer and the
+barometer are fused when HIL_SENSOR's fields_updated says they are fresh; a GPS fix
+(HIL_GPS) is queued when it arrives and fused at the next IMU sample, the estimator taking
+EKF_GPS_DELAY off its time. The controller then flies on the estimate, its yaw continued
+so it never jumps by 2 pi. Nothing here ever sees the plant's truth.
+
+Until the estimator has aligned (its first magnetometer sample) there is no state; until it
+has converged (`ready`) the vehicle refuses to arm with the estimator's reason and, in
+lockstep, asks the plant to keep its clock running on the ground (`settling`), so that the
+flight starts at a simulated time the sensors alone decide.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_py.core.estimator import Estimator
+from firmware_py.core.estimator_config import EstimatorConfig
+from firmware_py.core.state import X_PSI
+from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.hil_sensors import FIELDS_MAG
+
+FIELDS_PRESSURE_ALT = aftc.HIL_SENSOR_UPDATED_PRESSURE_ALT
+
+
+class StateEstimation:
+    def __init__(self, config: EstimatorConfig):
+        self.ekf = Estimator(config)
+        self._gps: list[tuple] = []
+        self.x: np.ndarray | None = None
+        self.samples = 0
+        self.gps_fixes = 0
+
+    def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
+        """A fix that has just arrived (HIL_GPS), fused with the next IMU sample."""
+        self._gps.append((pos_enu, vel_enu, eph_m, epv_m))
+        self.gps_fixes += 1
+
+    def step(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray | None:
+        """One IMU sample at t (s): the state estimate (NX), or None before alignment."""
+        ekf = self.ekf
+        self.samples += 1
+        ekf.predict(t, gyro, accel)
+        if fields & FIELDS_MAG == FIELDS_MAG:
+            ekf.fuse_mag(t, mag)
+        if fields & FIELDS_PRESSURE_ALT:
+            ekf.fuse_baro(t, pressure_alt_m)
+        for pos, vel, eph, epv in self._gps:
+            ekf.fuse_gps(t, pos, vel, eph if math.isfinite(eph) else 1.0, epv if math.isfinite(epv) else 1.0)
+        self._gps.clear()
+        if not ekf.aligned:
+            return None
+        x = ekf.x()
+        if self.x is not None:                    # yaw continued from the last estimate
+            d = x[X_PSI] - self.x[X_PSI]
+            x[X_PSI] = self.x[X_PSI] + (d - 2.0 * math.pi * math.floor((d + math.pi) / (2.0 * math.pi)))
+        self.x = x
+        return x
+
+    def ready(self) -> tuple[bool, str]:
+        """(True, '') when the estimate is fit to fly on, else (False, why): the pre-arm check."""
+        if not self.ekf.aligned:
+            return False, "estimator not aligned (no magnetometer sample yet)"
+        return self.ekf.converged()
+
+    @property
+    def settling(self) -> bool:
+        return not self.ready()[0]
+
+    def status(self) -> dict:
+        """ESTIMATOR_STATUS's fields (but time_usec)."""
+        return self.ekf.estimator_status()
