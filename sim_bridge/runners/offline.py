@@ -22,6 +22,7 @@ from firmware_py.core.reference import NREF, REF_PSI, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_X, X_Y, X_Z
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.frames import Home
+from firmware_py.mavlink.hil_sensors import hil_gps_from_message, hil_gps_message
 from firmware_py.mavlink.params import ParamTable
 from firmware_py.params.binding import values_from_core
 from firmware_py.params.declarations import PARAMS
@@ -117,6 +118,7 @@ class FlightRecord:
     t_detect: np.ndarray     # (N,)
     isolated: np.ndarray     # (N, 4) bool
     f_est_final: np.ndarray  # (N, 4)
+    x_est: np.ndarray | None = None   # (T, N, NX) the autopilot's estimate, when it flew on sensors
 
 
 def initial_state(ref0: np.ndarray) -> np.ndarray:
@@ -175,12 +177,17 @@ class _Log:
         self.w = np.empty((nlog, n, 4))
         self.diag = np.empty((nlog, n, ND))
         self.eff = np.empty((nlog, n, 4))
+        self.x_est: np.ndarray | None = None
 
-    def put(self, i, x, ref, w_cmd, w, diag, eff) -> None:
+    def put(self, i, x, ref, w_cmd, w, diag, eff, x_est=None) -> None:
         """Vehicle i's sample (i = slice(None): all at once) into the current row."""
         r = self.rows
         self.x[r, i], self.ref[r, i], self.w_cmd[r, i] = x, ref, w_cmd
         self.w[r, i], self.diag[r, i], self.eff[r, i] = w, diag, eff
+        if x_est is not None:
+            if self.x_est is None:
+                self.x_est = np.full(self.x.shape, np.nan)
+            self.x_est[r, i] = x_est
 
     def next_row(self, t: float) -> None:
         self.t[self.rows] = t
@@ -192,7 +199,8 @@ class _Log:
         return FlightRecord(
             config=cfg, t=self.t[sl], x=self.x[sl], ref=self.ref[sl], w_cmd=self.w_cmd[sl], w=self.w[sl],
             diag=self.diag[sl], eff_true=self.eff[sl], status=status.copy(), completed=completed,
-            end_reason=reason, sim_time_s=sim_time_s, wall_time_s=time.perf_counter() - wall0, **fdi)
+            end_reason=reason, sim_time_s=sim_time_s, wall_time_s=time.perf_counter() - wall0,
+            x_est=None if self.x_est is None else self.x_est[sl], **fdi)
 
 
 def _diverged(k: int, steps: int, X, REF, status, cfg: SimConfig) -> str:
@@ -320,7 +328,8 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
             w = v.control(p.time_s, v.x) if first[i] and p.sensors is not None else _period(v, p)
             first[i] = False
             if k % every == 0:
-                log.put(i, p.X[0], v._ref, w, p.W[0], v._diag[0], p.eff[0])
+                log.put(i, p.X[0], v._ref, w, p.W[0], v._diag[0], p.eff[0],
+                        None if p.sensors is None else v.x)
             p.step(w)
             X[i], REF[i], status[i] = p.X[0], v._ref, p.status[0]
         if k % every == 0:
@@ -345,10 +354,18 @@ def _period(v: Vehicle, p: Plant) -> np.ndarray:
     link: the exact state (ODOMETRY), or the period's GPS fixes then HIL_SENSOR."""
     if p.sensors is None:
         return v.control(p.time_s, p.measured())
-    for f in p.gps_fixes:
-        v.gps(f.pos_enu, f.vel_enu, f.eph_m, f.epv_m)
-    r = p.reading
-    return v.sense(p.time_s, r.gyro, r.accel, r.mag, r.pressure_alt_m, r.fields_updated)
+    for f in p.gps_fixes:        # as the wire carries them: degE7, mm, cm/s
+        g = hil_gps_from_message(hil_gps_message(p.time_usec, f.pos_enu, f.vel_enu, p.sensors.home, eph_m=f.eph_m,
+                                                 epv_m=f.epv_m, fix_type=f.fix_type, satellites=f.satellites),
+                                 v.cfg.home)
+        v.gps(g.pos_enu, g.vel_enu, g.eph_m, g.epv_m)
+    r = p.reading                # and float32
+    return v.sense(p.time_s, _f32(r.gyro), _f32(r.accel), _f32(r.mag), float(np.float32(r.pressure_alt_m)),
+                   r.fields_updated)
+
+
+def _f32(v) -> tuple[float, float, float]:
+    return tuple(float(c) for c in np.asarray(v, dtype=np.float32))
 
 
 def _settle(v: Vehicle, p: Plant, cfg: SimConfig) -> None:

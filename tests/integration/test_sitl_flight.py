@@ -26,8 +26,21 @@ FAULT = "1:0.55@40"
 POS_HZ = 100
 
 
-def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
-    """Upload, start, arm; record (t, north, east, down) and fault status until duration_s."""
+def arm_when_ready(s, wall_timeout_s: float) -> list[str]:
+    """Arm, asking again while the vehicle refuses (its estimator settling); the refusals' texts."""
+    deadline = time.monotonic() + wall_timeout_s
+    refusals = []
+    while (r := s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1)) != aftc.MAV_RESULT_ACCEPTED:
+        assert r == aftc.MAV_RESULT_DENIED and time.monotonic() < deadline, (r, refusals)
+        text = s.recv("STATUSTEXT", timeout=2.0)
+        refusals.append(text.text if text is not None else "")
+        time.sleep(0.2)
+    return refusals
+
+
+def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0, settle_s: float = 0.0):
+    """Upload, start, arm (waiting at most settle_s of wall time for the estimator); record
+    (t, north, east, down) and fault status until duration_s of vehicle time."""
     s.heartbeat()
     interval = 1e6 / POS_HZ
     assert s.command(aftc.MAV_CMD_SET_MESSAGE_INTERVAL, aftc.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -36,7 +49,7 @@ def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
                      interval) == aftc.MAV_RESULT_ACCEPTED
     assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
     assert s.command(aftc.MAV_CMD_MISSION_START, 0, 0) == aftc.MAV_RESULT_ACCEPTED
-    assert s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) == aftc.MAV_RESULT_ACCEPTED
+    s.refusals = arm_when_ready(s, settle_s)
     pos, status, texts, reached = [], [], [], []
     deadline = time.monotonic() + wall_timeout_s
     t_end = None
@@ -61,11 +74,12 @@ def fly(s, items, duration_s: float, wall_timeout_s: float = 120.0):
     return np.array(pos), status, texts, reached
 
 
-def compare(pos: np.ndarray, rec, dt: float) -> float:
-    """Largest distance between the MAVLink trajectory and the offline one at the same times."""
-    k = np.round(pos[:, 0] / dt).astype(int)
-    ok = k < len(rec.t)
-    x = rec.x[k[ok], 0]
+def compare(pos: np.ndarray, rec, dt: float, x=None) -> float:
+    """Largest distance between the MAVLink trajectory and the offline one (rec.x, or x) at
+    the same vehicle times (the record starts at rec.t[0], when the vehicle armed)."""
+    k = np.round((pos[:, 0] - rec.t[0]) / dt).astype(int)
+    ok = (k >= 0) & (k < len(rec.t))
+    x = (rec.x if x is None else x)[k[ok], 0]
     east, north, up = x[:, 0], x[:, 2], x[:, 4]
     d = np.sqrt((pos[ok, 1] - north) ** 2 + (pos[ok, 2] - east) ** 2 + (pos[ok, 3] + up) ** 2)
     return float(d.max())
@@ -142,3 +156,34 @@ def test_helix_on_the_rigid_body_in_turbulence_lockstep_matches_offline(tmp_path
     assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"
     err = np.linalg.norm(rec.x[:, 0, [0, 2, 4]] - rec.ref[:, 0, :3], axis=1)
     assert 0.02 < np.sqrt(np.mean(err ** 2)) < 1.0          # the wind is felt, the path still flown
+
+
+SENSORS = ("--plant", "6dof", "--sensors", "realistic", "--world-seed", "5")
+
+
+def test_on_realistic_sensors_arming_waits_for_the_estimator_and_lockstep_matches_offline(tmp_path):
+    """IMU, magnetometer, barometer and GPS on the HIL link, the autopilot on its EKF: it
+    arms once the estimator has converged, on the ground at the simulated time the sensors
+    decide (the lockstep plant's clock runs while it settles: a few seconds of wall time, so
+    the refusals before are seen in tests/unit/firmware_py/test_estimation.py); then the
+    lockstep flight is the offline one (the same sensor samples as the wire carries them)
+    to better than 1 cm, estimate for estimate, and the estimate is within the EKF's
+    accuracy of the truth."""
+    items = helix_mission()
+    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", *SENSORS)) as s:
+        pos, status, texts, reached = fly(s, items, 40.0, wall_timeout_s=300.0, settle_s=120.0)
+        est = s.recv("ESTIMATOR_STATUS", timeout=10.0)
+    assert est is not None and est.pos_horiz_accuracy < 1.0 and est.vel_ratio < 1.0
+    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=40.0, log_hz=500.0,
+                             world=from_flags(SENSORS)))
+    assert rec.completed and rec.x_est is not None
+    assert 1.0 < rec.t[0] < 60.0                                       # armed once converged
+    assert pos[0, 0] >= rec.t[0] - 1e-3                                # the SITL flight too
+    worst = compare(pos, rec, 1 / 500, x=rec.x_est)
+    assert worst < 0.01, f"lockstep and offline estimates differ by {worst:.4f} m"
+    truth, estimate = rec.x[:, 0], rec.x_est[:, 0]
+    from firmware_py.core.state import X_ATT, X_POS
+    att_rms = np.degrees(np.sqrt(np.mean((estimate[:, list(X_ATT)[:2]] - truth[:, list(X_ATT)[:2]]) ** 2)))
+    pos_rms = np.sqrt(np.mean(np.sum((estimate[:, list(X_POS)] - truth[:, list(X_POS)]) ** 2, axis=1)))
+    print(f"estimator on the helix: roll/pitch RMS {att_rms:.3f} deg, position RMS {pos_rms:.3f} m")
+    assert att_rms < 0.5 and pos_rms < 0.5
