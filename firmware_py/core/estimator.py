@@ -44,7 +44,7 @@ from firmware_py.core.estimator_state import (
     S_TRF_GPS_POS_V, S_TRF_GPS_VEL, S_TRF_MAG, S_WX, TR_FILTER, ST_FLAGS,
     ST_HAGL_RATIO, ST_MAG_RATIO, ST_POS_HORIZ_ACCURACY, ST_POS_HORIZ_RATIO, ST_POS_VERT_ACCURACY,
     ST_POS_VERT_RATIO, ST_TAS_RATIO, ST_VEL_RATIO)
-from firmware_py.core.jit import kernel, vehicle_loop
+from firmware_py.core.jit import big_kernel, kernel, vehicle_loop
 from firmware_py.core.state import NX, X_P, X_PHI, X_POS, X_PSI, X_Q, X_R, X_THETA, X_VEL
 
 GRAVITY = 9.80665          # m/s², the accelerometer of a level vehicle at rest reads +GRAVITY on z
@@ -525,7 +525,7 @@ def propagate_nominal(i, es, dt, gyro, accel, R, aw):
     rotate_quat(nom[i], N_Q, st[i, S_WX] * dt, st[i, S_WX + 1] * dt, st[i, S_WX + 2] * dt, True)
 
 
-@kernel
+@big_kernel
 def ekf_predict(i, es, ecp, t, gyro, accel, scr):
     """One IMU sample at time t (s): gyro (rad/s, body) and specific force (m/s², body).
     Returns 1 (integrated), 0 (kept for the alignment), IGNORED_BAD or IGNORED_BACKWARDS."""
@@ -720,7 +720,7 @@ def gps_gates(i, es, ecp, delta, scr):
             meas[2, 3] <= 1.0 and meas[2, 4] <= 1.0, meas[2, 5] <= 1.0)
 
 
-@kernel
+@big_kernel
 def ekf_fuse_gps(i, es, ecp, t, pos, vel, eph, epv, sacc, scr):
     """A GPS fix arriving at t: position and velocity (ENU, relative to home) measured
     EKF_GPS_DELAY earlier, horizontal/vertical position std eph/epv (m), speed std sacc (m/s).
@@ -755,7 +755,7 @@ def ekf_fuse_gps(i, es, ecp, t, pos, vel, eph, epv, sacc, scr):
     return (DID_POS if pos_h or pos_v else 0) | (DID_VEL if vel_h or vel_v else 0)
 
 
-@kernel
+@big_kernel
 def ekf_fuse_baro(i, es, ecp, t, alt, scr):
     """A barometric altitude (m, any datum: the filter estimates the offset to z) measured
     EKF_BARO_DELAY before t. Returns DID_POS, 0 (gated out), DID_RESET (first sample) or IGNORED_*."""
@@ -812,7 +812,7 @@ def heading_row(row, mag, decl, R, h):
     return wrap_pi(azimuth - math.atan2(m1, m0))
 
 
-@kernel
+@big_kernel
 def ekf_fuse_mag(i, es, ecp, t, mag, scr):
     """A magnetometer sample (body field, Gauss) measured EKF_MAG_DELAY before t, fused as the
     field's azimuth (heading_row). The first one aligns the filter. Returns DID_POS (fused),

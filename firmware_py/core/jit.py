@@ -86,5 +86,9 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = _cache_dir()
 
 kernel = njit(cache=True, inline="always", error_model="numpy")
+# A kernel too large to inline (the estimator's predict and fusions, ~1-4 µs of work each):
+# compiled once and called, its call overhead (~0.3 µs) small next to its work, where inlining
+# it into every caller multiplied the compile time (the batch estimator loop: 166 s).
+big_kernel = njit(cache=True, error_model="numpy")
 vehicle_loop = njit(cache=True, error_model="numpy")
 parallel_loop = njit(cache=True, parallel=True, error_model="numpy")

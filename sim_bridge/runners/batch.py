@@ -28,7 +28,7 @@ from sim_bridge.plant.body_params import NBP
 from sim_bridge.plant.body_state import NS, S_PZ, S_VX, S_VZ
 from sim_bridge.plant.rng import STREAM_WIND, NormalBank
 from sim_bridge.plant.faults import FaultSchedule, apply_due
-from sim_bridge.runners.offline import CHECK_EVERY, FlightRecord, SimConfig, failure_code, failure_text, initial_state
+from sim_bridge.runners.offline import ON_SENSORS_NEEDS_A_MISSION, CHECK_EVERY, FlightRecord, SimConfig, failure_code, failure_text, initial_state
 
 SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", "crash_speed_mps",
           "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad")
@@ -167,6 +167,8 @@ def simulate_batch(cfgs: Sequence[SimConfig],
         for name in SHARED:
             if getattr(c, name) != getattr(base, name):
                 raise ValueError(f"a batch shares {name}: {getattr(c, name)!r} != {getattr(base, name)!r}")
+        if c.world.sensors != "ideal":
+            raise ValueError(ON_SENSORS_NEEDS_A_MISSION)
         if c.world.plant != base.world.plant:
             raise ValueError(f"a batch shares its plant: {c.world.plant!r} != {base.world.plant!r}")
     wall0 = time.perf_counter()

@@ -210,9 +210,16 @@ def _diverged(k: int, steps: int, X, REF, status, cfg: SimConfig) -> str:
     return ""
 
 
+ON_SENSORS_NEEDS_A_MISSION = (
+    "--sensors realistic flies through the autopilot's Vehicle and its estimator: give a mission "
+    "(or use aftc sitl); the compiled loop of a trajectory and the batch fly on the exact state")
+
+
 def simulate(cfg: SimConfig) -> FlightRecord:
     if cfg.mission:
         return _simulate_vehicle(cfg)
+    if cfg.world.sensors != "ideal":
+        raise ValueError(ON_SENSORS_NEEDS_A_MISSION)
     wall0 = time.perf_counter()
     n = cfg.n_vehicles
     dt = 1.0 / cfg.control_hz
