@@ -8,6 +8,8 @@
 Helper modules (sitl.py, mavlink_link.py, ...) sit beside this file, which puts their
 folder on sys.path for every test.
 """
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,12 +18,41 @@ from firmware_py.airframe import load_airframe
 from firmware_py.core.config import CoreConfig, load_gains
 
 _INTEGRATION = Path(__file__).parent / "integration"
+_ROOT = Path(__file__).resolve().parents[1]
+
+# The two loops that take longest to compile on a fresh clone (numba, 1-2 min each): the batch
+# simulator's parallel loop and the batch estimator. Compiled in a process of their own on the
+# machine's other core while the first tests run, they are in the cache (firmware_py/core/jit.py)
+# when their tests come; with a warm cache the process only loads them. It never fails a test:
+# a test that comes first compiles for itself, as without it.
+_WARM_UP = """
+from sim_bridge.runners.batch import simulate_batch
+from sim_bridge.runners.offline import SimConfig
+simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
+import numpy as np
+from firmware_py.core.estimator import NGPS, NIMU, NNEW, EkfState, ekf_batch_step
+from firmware_py.core.estimator_config import EstimatorConfig
+from firmware_py.core.state import NX
+ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np.zeros((1, NIMU)),
+               np.zeros((1, NGPS)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, NNEW), dtype=np.bool_),
+               np.zeros((1, NX)))
+"""
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _INTEGRATION in Path(item.fspath).parents:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compile_the_slowest_kernels_on_the_other_core():
+    proc = subprocess.Popen([sys.executable, "-c", _WARM_UP], cwd=_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    yield
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(timeout=30)
 
 
 @pytest.fixture(scope="session")
