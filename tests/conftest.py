@@ -21,11 +21,16 @@ _INTEGRATION = Path(__file__).parent / "integration"
 _ROOT = Path(__file__).resolve().parents[1]
 
 # The two loops that take longest to compile on a fresh clone (numba, 1-2 min each): the batch
-# estimator and the batch simulator's parallel loop. Compiled in a process of their own on the
-# machine's other core while the other tests run, they are in the cache (firmware_py/core/jit.py)
-# when their tests come (which run last of the unit tests, `_HEAVY`); with a warm cache the
+# simulator's parallel loop and the batch estimator. Compiled in a process of their own on the
+# machine's other core while the first tests run, the first is in the cache (firmware_py/core/jit.py)
+# by the time its tests come (measured: the cold suite 720 s -> 508 s); with a warm cache the
 # process only loads them. It never fails a test: a test that comes first compiles for itself.
+# (Running the estimator and batch tests last of the unit tests, to give it time for both,
+# measured worse: 531 s.)
 _WARM_UP = """
+from sim_bridge.runners.batch import simulate_batch
+from sim_bridge.runners.offline import SimConfig
+simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
 import numpy as np
 from firmware_py.core.estimator import NGPS, NIMU, NNEW, EkfState, ekf_batch_step
 from firmware_py.core.estimator_config import EstimatorConfig
@@ -33,23 +38,14 @@ from firmware_py.core.state import NX
 ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np.zeros((1, NIMU)),
                np.zeros((1, NGPS)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, NNEW), dtype=np.bool_),
                np.zeros((1, NX)))
-from sim_bridge.runners.batch import simulate_batch
-from sim_bridge.runners.offline import SimConfig
-simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
 """
-
-
-_HEAVY = ("test_estimator.py", "test_batch.py")
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if _INTEGRATION in Path(item.fspath).parents:
             item.add_marker(pytest.mark.slow)
-    # unit tests first (they compile the kernels the processes load), those of the warmed-up
-    # kernels last among them; a stable sort keeps every other order
-    items.sort(key=lambda item: 2 if _INTEGRATION in Path(item.fspath).parents
-               else 1 if Path(item.fspath).name in _HEAVY else 0)
+
 
 
 @pytest.fixture(scope="session", autouse=True)
