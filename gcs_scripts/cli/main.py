@@ -58,13 +58,17 @@ def sim_config_from(args):
     try:
         core = CoreConfig(gains=load_gains(args.gains), reconfig=args.reconfig,
                           fdi_method=args.fdi, feedforward=not args.paper_position_loop)
-        return SimConfig(trajectory=args.trajectory, duration_s=args.duration,
+        cfg = SimConfig(trajectory=args.trajectory, duration_s=args.duration,
                          faults=tuple(args.fault), core=core,
                          airframe=load_airframe("pelican").with_(motor_tau_s=args.motor_tau),
                          control_hz=args.control_hz, physics_substeps=args.physics_substeps,
                          world=world.from_args(args))
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
+    if cfg.world.sensors != "ideal":          # a trajectory flies the compiled loop
+        from sim_bridge.runners.offline import ON_SENSORS_NEEDS_A_MISSION
+        raise UserError(ON_SENSORS_NEEDS_A_MISSION)
+    return cfg
 
 
 def cmd_simulate(args) -> int:
