@@ -20,10 +20,8 @@ import numpy as np
 from firmware_py.core.estimator import Estimator
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import X_PSI
-from firmware_py.mavlink.dialect import aftc
-from firmware_py.mavlink.hil_sensors import FIELDS_MAG
-
-FIELDS_PRESSURE_ALT = aftc.HIL_SENSOR_UPDATED_PRESSURE_ALT
+from firmware_py.frames import wrap_pi
+from firmware_py.mavlink.hil_sensors import FIELDS_MAG, FIELDS_PRESSURE_ALT
 
 
 class StateEstimation:
@@ -31,18 +29,14 @@ class StateEstimation:
         self.ekf = Estimator(config)
         self._gps: list[tuple] = []
         self.x: np.ndarray | None = None
-        self.samples = 0
-        self.gps_fixes = 0
 
     def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
         """A fix that has just arrived (HIL_GPS), fused with the next IMU sample."""
         self._gps.append((pos_enu, vel_enu, eph_m, epv_m))
-        self.gps_fixes += 1
 
     def step(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray | None:
         """One IMU sample at t (s): the state estimate (NX), or None before alignment."""
         ekf = self.ekf
-        self.samples += 1
         ekf.predict(t, gyro, accel)
         if fields & FIELDS_MAG == FIELDS_MAG:
             ekf.fuse_mag(t, mag)
@@ -55,8 +49,7 @@ class StateEstimation:
             return None
         x = ekf.x()
         if self.x is not None:                    # yaw continued from the last estimate
-            d = x[X_PSI] - self.x[X_PSI]
-            x[X_PSI] = self.x[X_PSI] + (d - 2.0 * math.pi * math.floor((d + math.pi) / (2.0 * math.pi)))
+            x[X_PSI] = self.x[X_PSI] + wrap_pi(x[X_PSI] - self.x[X_PSI])
         self.x = x
         return x
 

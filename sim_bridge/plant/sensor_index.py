@@ -5,16 +5,12 @@ these module-level integers into the compiled code, so a named index costs nothi
 
 Bits of HIL_SENSOR.fields_updated as PX4's Gazebo bridge sets them (MAVLink's
 HIL_SENSOR_UPDATED_FLAGS): accel 0x7, gyro 0x38, mag 0x1C0, baro 0x1A00 (abs pressure 0x200,
-pressure altitude 0x800, temperature 0x1000; differential pressure 0x400 is never set).
+pressure altitude 0x800, temperature 0x1000; differential pressure 0x400 is never set),
+declared once with the HIL codec (firmware_py/mavlink/hil_sensors.py).
 """
-FIELDS_ACCEL = 0x7
-FIELDS_GYRO = 0x38
-FIELDS_MAG = 0x1C0
-FIELDS_ABS_PRESSURE = 0x200
-FIELDS_PRESSURE_ALT = 0x800
-FIELDS_TEMPERATURE = 0x1000
-FIELDS_BARO = FIELDS_ABS_PRESSURE | FIELDS_PRESSURE_ALT | FIELDS_TEMPERATURE   # 0x1A00
-FIELDS_IMU = FIELDS_ACCEL | FIELDS_GYRO
+from firmware_py.mavlink.hil_sensors import (FIELDS_ABS_PRESSURE, FIELDS_ACCEL, FIELDS_BARO,  # noqa: F401
+                                             FIELDS_GYRO, FIELDS_IMU, FIELDS_MAG, FIELDS_PRESSURE_ALT,
+                                             FIELDS_TEMPERATURE)
 
 # ---- coefficients (one vector per parameter set and IMU period; sensors.coefficients) ----
 (C_GYRO_STD, C_GYRO_PHI, C_GYRO_WALK, C_GYRO_TURN_ON,
