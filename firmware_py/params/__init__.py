@@ -33,7 +33,9 @@ Choices:
   fly the mission through a fault. FS_PLANT_ACTION defaults to holding the last rotor
   command: in lockstep the plant's time stops with its state, so holding loses nothing
   and a plant that stalled (debugger, loaded machine) resumes, where motors off would end
-  the flight.
+  the flight. FS_GPS_ACTION defaults to land after FS_GPS_TIMEOUT = 3 s without a fix fused
+  (PX4 lands or descends when its position is lost in an autonomous mode): dead reckoning
+  drifts, so the flight is ended while the drift is still small (docs/estimator.md).
 
 The package imports nothing itself: import the module you need.
 """

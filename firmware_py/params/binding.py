@@ -132,7 +132,8 @@ def failsafe_settings_from(values: Mapping[str, Value]) -> FailsafeSettings:
     return FailsafeSettings(gcs_timeout_s=v["FS_GCS_TIMEOUT"], gcs_action=FailsafeAction(v["FS_GCS_ACTION"]),
                             plant_timeout_s=v["FS_PLANT_TIMEOUT"],
                             plant_action=PlantAction(v["FS_PLANT_ACTION"]),
-                            fault_action=FailsafeAction(v["FS_FAULT_ACTION"]))
+                            fault_action=FailsafeAction(v["FS_FAULT_ACTION"]),
+                            gps_timeout_s=v["FS_GPS_TIMEOUT"], gps_action=FailsafeAction(v["FS_GPS_ACTION"]))
 
 
 def estimator_config_from(values: Mapping[str, Value]) -> EstimatorConfig:

@@ -11,7 +11,7 @@ from enum import IntEnum
 
 
 class FailsafeAction(IntEnum):
-    """What to do on loss of the GCS or on a detected fault."""
+    """What to do on loss of the GCS or of GPS, or on a detected fault."""
     CONTINUE = 0
     HOLD = 1
     LAND = 2
@@ -44,3 +44,5 @@ class FailsafeSettings:
     plant_timeout_s: float = 0.5
     plant_action: PlantAction = PlantAction.HOLD_COMMAND
     fault_action: FailsafeAction = FailsafeAction.CONTINUE
+    gps_timeout_s: float = 3.0
+    gps_action: FailsafeAction = FailsafeAction.LAND      # CONTINUE, HOLD or LAND (no RETURN)

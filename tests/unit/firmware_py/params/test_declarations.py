@@ -58,6 +58,7 @@ def test_enumerations_are_the_codes():
     actions = tuple(a.name.lower() for a in FailsafeAction)
     assert VALUE_NAMES == {"FDI_METHOD": FDI_METHODS, "RECONF_MODE": RECONFIG_MODES,
                            "FS_GCS_ACTION": actions, "FS_FAULT_ACTION": actions,
+                           "FS_GPS_ACTION": actions[:3],           # no return without GPS
                            "FS_PLANT_ACTION": tuple(a.name.lower() for a in PlantAction)}
     for enum in (FailsafeAction, PlantAction):       # the values are the names' indices
         assert [a.value for a in enum] == list(range(len(enum)))
