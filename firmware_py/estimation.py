@@ -66,3 +66,16 @@ class StateEstimation:
     def status(self) -> dict:
         """ESTIMATOR_STATUS's fields (but time_usec)."""
         return self.ekf.estimator_status()
+
+    def health_inputs(self) -> dict[str, float]:
+        """What the health bits and the GPS failsafe read (firmware_py/health.py), on the
+        estimator's clock: the last *accepted* sample of each sensor (t_imu, t_gps, t_baro,
+        t_mag; NaN never), the last GPS fused (t_gps_fused, NaN never) and the low-passed
+        test ratios (trf_*, what the convergence check reads)."""
+        from firmware_py.core import estimator_state as s
+        st = self.ekf.state.st[0]
+        return {"t_imu": float(st[s.S_T_IMU]), "t_gps": float(st[s.S_T_GPS]), "t_baro": float(st[s.S_T_BARO]),
+                "t_mag": float(st[s.S_T_MAG]), "t_gps_fused": float(st[s.S_T_GPS_FUSED]),
+                "trf_gps_vel": float(st[s.S_TRF_GPS_VEL]), "trf_gps_pos_horiz": float(st[s.S_TRF_GPS_POS_H]),
+                "trf_gps_pos_vert": float(st[s.S_TRF_GPS_POS_V]), "trf_baro": float(st[s.S_TRF_BARO]),
+                "trf_mag": float(st[s.S_TRF_MAG])}

@@ -24,6 +24,12 @@ Choices:
   emergency then stays until the state is back (`plant_regained`), since there is
   nothing left to be in emergency about once a disarmed vehicle has its state again
   (it can be armed on the ground again).
+- GPS lost while armed on sensors (no fix fused by the estimator for FS_GPS_TIMEOUT s of
+  sensor time, counted from arming at the earliest): a CRITICAL STATUSTEXT, system status
+  CRITICAL while it lasts and, in the air, FS_GPS_ACTION (continue, hold, land), flown on the
+  dead-reckoned estimate; missions, returns and takeoffs are refused until a fix is fused
+  again. The action is latched as PX4's failsafes are: GPS back is reported, the vehicle goes
+  on landing (or holding) until a mode is commanded.
 - A plant back on a new timeline (restarted) is taken back from where the vehicle
   is, not from the controller's memory of before the outage: the core afresh as at
   arming, the reference at the measured position and velocity (at most the speed in
@@ -47,7 +53,9 @@ from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, 
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
 from firmware_py.estimation import StateEstimation
 from firmware_py.frames import Home
+from firmware_py.health import HealthInputs, sensor_bits
 from firmware_py.mavlink.dialect import aftc
+from firmware_py.mavlink.hil_sensors import FIELDS_ACCEL, FIELDS_GYRO, FIELDS_MAG, FIELDS_PRESSURE_ALT
 from firmware_py.mavlink.mission import MissionItem
 from firmware_py.mavlink.telemetry import VehicleSnapshot, fault_text
 from firmware_py.nav.path import (Path, goto_path, hold_path, land_path, mission_path, rtl_path,
@@ -66,6 +74,9 @@ TOUCHDOWN_HOLD_S = 0.5
 AIRBORNE_ALT = 0.3               # m: landed state "in air" above this
 FAULT_ACTIONS = ("continue", "hold", "land", "rtl")
 PLANT_LOST = "plant state lost"  # the emergency of a plant lost while armed
+GPS_MODES_REFUSED = ("mission", "rtl", "takeoff")   # modes refused while GPS is lost
+_SENSOR_FIELDS = (("gyro", FIELDS_GYRO), ("accel", FIELDS_ACCEL), ("mag", FIELDS_MAG),
+                  ("baro", FIELDS_PRESSURE_ALT))
 
 
 @dataclass(frozen=True)
@@ -126,6 +137,11 @@ class Vehicle:
         self._W = np.zeros((1, 4))
         self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
         self.estimation: StateEstimation | None = None   # flying on sensors (estimation.py)
+        self._sensor_t = -math.inf       # newest sensor sample's time (the estimator's clock)
+        self._seen = {name: math.nan for name in ("gyro", "accel", "mag", "baro", "gps")}
+        self._gps_pending = False        # a HIL_GPS came since the last sensor sample
+        self._armed_at = -math.inf       # sensor time of the arming
+        self._gps_lost_at: float | None = None   # sensor time GPS was declared lost, while it is
 
     # ---- the control period -------------------------------------------------
     def control(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -152,6 +168,7 @@ class Vehicle:
         self._progress(tau)
         self._landing_check(x)
         self._fault_check()
+        self._gps_check()
         return self._w
 
     def sense(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray:
@@ -170,6 +187,12 @@ class Vehicle:
         if not self.plant_ok:
             self.plant_regained()
         self.t = float(t)
+        self._sensor_t = max(self._sensor_t, self.t)
+        for name, bits in _SENSOR_FIELDS:
+            if fields & bits:
+                self._seen[name] = self.t
+        if self._gps_pending:
+            self._seen["gps"], self._gps_pending = self.t, False
         return self.estimation.step(t, gyro, accel, mag, pressure_alt_m, fields)
 
     def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
@@ -177,6 +200,7 @@ class Vehicle:
         if self.estimation is None:
             self.estimation = StateEstimation(self.cfg.estimator)
         self.estimation.gps(pos_enu, vel_enu, eph_m, epv_m)
+        self._gps_pending = True
 
     @property
     def settling(self) -> bool:
@@ -223,6 +247,38 @@ class Vehicle:
         else:
             self._touchdown_s = 0.0
 
+    def gps_age(self) -> float:
+        """Sensor time since the estimator last fused a GPS fix, counted from the arming at the
+        earliest (inf without an estimator)."""
+        if self.estimation is None:
+            return math.inf
+        fused = self.estimation.health_inputs()["t_gps_fused"]
+        return self._sensor_t - max(fused if math.isfinite(fused) else -math.inf, self._armed_at)
+
+    def _gps_check(self) -> None:
+        """The GPS-loss failsafe (FS_GPS_TIMEOUT, FS_GPS_ACTION), every armed control period."""
+        if self.estimation is None:
+            return
+        fs = self.cfg.failsafe
+        age = self.gps_age()
+        if self._gps_lost_at is None:
+            if fs.gps_timeout_s > 0 and age > fs.gps_timeout_s:
+                self._gps_lost_at = self._sensor_t
+                action = FAULT_ACTIONS[fs.gps_action]
+                acts = action != "continue" and self._airborne
+                self._text(aftc.MAV_SEVERITY_CRITICAL,
+                           f"GPS lost {age:.1f} s" + (f": {action} on dead reckoning" if acts else ""))
+                if acts:
+                    self._switch(action)
+        elif self._sensor_t - age > self._gps_lost_at:      # fused (sensor_t - age) since declared lost
+            self._gps_lost_at = None
+            latched = self.mode in ("hold", "land") and FAULT_ACTIONS[fs.gps_action] == self.mode
+            self._text(aftc.MAV_SEVERITY_NOTICE, "GPS regained" + (f", {self.mode} latched" if latched else ""))
+
+    @property
+    def gps_lost(self) -> bool:
+        return self._gps_lost_at is not None
+
     def _fault_check(self) -> None:
         if self.cstate.fdi[0, DETECTED] <= 0.5:      # nothing detected (isolation implies detection)
             return
@@ -257,6 +313,7 @@ class Vehicle:
         if self.x is None:
             return "no vehicle state yet"
         self.armed = True
+        self._armed_at, self._gps_lost_at = self._sensor_t, None
         self._restart_core(self.x)
         self._ref = self._rest_row(self.x)
         self._text(aftc.MAV_SEVERITY_INFO, "Armed")
@@ -297,6 +354,8 @@ class Vehicle:
         self._text(aftc.MAV_SEVERITY_INFO, "Disarmed")
 
     def set_mode(self, mode: str) -> str | None:
+        if self.gps_lost and mode in GPS_MODES_REFUSED:
+            return "GPS lost: hold or land only"
         if mode == "mission" and not self.plan:
             return self.plan_error or "no mission"
         if mode == "takeoff" and self.armed and self._airborne:
@@ -309,6 +368,8 @@ class Vehicle:
             return "takeoff altitude must be within [0.5, 100] m"
         if self.armed and self._airborne:
             return "already flying"
+        if self.gps_lost:
+            return "GPS lost: hold or land only"
         self._takeoff_alt = altitude if altitude is not None else self.cfg.nav.takeoff_alt_m
         self._switch("takeoff")
         return None
@@ -316,6 +377,8 @@ class Vehicle:
     def start_mission(self, first: int = 0) -> str | None:
         if not self.plan:
             return self.plan_error or "no mission"
+        if self.gps_lost:
+            return "GPS lost: hold or land only"
         if not 0 <= first < len(self.items):
             return f"mission item {first} out of range"
         self.mission_seq = first
@@ -501,7 +564,7 @@ class Vehicle:
     def system_status(self) -> str:
         if self.emergency or (self.armed and not self.plant_ok):
             return "emergency"
-        if self.armed and self.cstate.fdi[0, DETECTED] > 0.5:
+        if self.armed and (self.cstate.fdi[0, DETECTED] > 0.5 or self.gps_lost):
             return "critical"
         if self.x is None:
             return "boot"
@@ -527,7 +590,33 @@ class Vehicle:
             reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
             speed_mps=self.speed, load=0.0,
-            estimator=None if self.estimation is None else self.estimation.status())
+            estimator=None if self.estimation is None else self.estimation.status(),
+            **self._sensor_health())
+
+    def health_inputs(self) -> HealthInputs | None:
+        """What the SYS_STATUS sensor bits are made of (firmware_py/health.py); None on the
+        plant's exact state."""
+        est = self.estimation
+        if est is None:
+            return None
+        ekf = est.ekf
+        return HealthInputs(now=self._sensor_t, plant_ok=self.plant_ok, seen=dict(self._seen),
+                            accepted=est.health_inputs(), ratios=ekf.test_ratios(), faults=ekf.faults,
+                            aligned=ekf.aligned, armed=self.armed,
+                            prearm_ok=not self.armed and self.prearm_failure() is None)
+
+    def _sensor_health(self) -> dict:
+        """The snapshot's sensor_bits and error counts (the estimator's refusals), flying on sensors."""
+        h = self.health_inputs()
+        if h is None:
+            return {}
+        bits = sensor_bits(h)
+        c = self.estimation.ekf.counters()
+        errors = (sum(c[f"bad_{s}"] for s in ("imu", "gps", "baro", "mag")),
+                  sum(c[f"backwards_{s}"] for s in ("imu", "gps", "baro", "mag")),
+                  sum(c[f"rejected_{s}"] for s in ("gps_pos", "gps_vel", "baro", "mag")),
+                  c["gps_resets"] + c["covariance_resets"])
+        return {"sensor_bits": (bits.present, bits.enabled, bits.health), "errors": errors}
 
     def mission_state(self) -> tuple[int, int]:
         """(MISSION_STATE, mission_mode) for MISSION_CURRENT: mode 1 in mission mode, else 2."""

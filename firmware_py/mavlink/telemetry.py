@@ -11,11 +11,16 @@ Choices where the spec leaves room:
 - Messages of the measured state (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
   GLOBAL_POSITION_INT, GPS_RAW_INT, VFR_HUD) are skipped (``[]``) while there is no
   state or it is not finite; the others only read the autopilot's own variables.
-- SYS_STATUS: gyro, accel and GPS are the plant's state; they and rate, attitude, yaw,
-  altitude and position control are healthy while it is fresh (no control without it);
-  the controls and the motor outputs are enabled while armed; MOTOR_OUTPUTS is unhealthy
-  once a fault is detected; PREARM_CHECK is healthy when the vehicle could arm (plant
-  state fresh). Battery fields are "not sent".
+- SYS_STATUS: on the plant's exact state (``sensor_bits`` None), gyro, accel and GPS are the
+  plant's state; they and rate, attitude, yaw, altitude and position control are healthy
+  while it is fresh (no control without it); PREARM_CHECK is healthy when the vehicle could
+  arm (plant state fresh). Flying on sensors, the gyro, accel, mag, absolute pressure, GPS,
+  AHRS and PREARM_CHECK bits are ``sensor_bits`` (firmware_py/health.py: sample freshness,
+  the estimator's refusals and test ratios) and errors_count1..4 the estimator's refused
+  samples (``errors``: bad, backwards, gate rejections, resets); the controls are healthy
+  while the plant's datagrams arrive. Both: the controls and the motor outputs are enabled
+  while armed; MOTOR_OUTPUTS is unhealthy once a fault is detected. Battery fields are
+  "not sent".
 - GPS_RAW_INT is a perfect receiver with nominal good-fix numbers (3D, 12 satellites,
   DOP 1.0, 0.3 m / 0.5 m accuracy); cog is UINT16_MAX below 0.1 m/s, where the
   direction of motion is undefined. The flat earth has no geoid: alt_ellipsoid = alt.
@@ -120,6 +125,8 @@ class VehicleSnapshot:
     load: float                   # control-loop CPU load 0..1
     intended_mode: str | None = None   # mode last commanded by the user, if not `mode`
     estimator: dict | None = None      # ESTIMATOR_STATUS fields when flying on sensors, else None
+    sensor_bits: tuple[int, int, int] | None = None   # flying on sensors: (present, enabled, health)
+    errors: tuple[int, int, int, int] = (0, 0, 0, 0)  # SYS_STATUS errors_count1..4 (estimator refusals)
 
     def __post_init__(self) -> None:
         # A bad name would otherwise only fail inside a builder, at message rate.
@@ -215,13 +222,22 @@ _PREARM = aftc.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def sys_status(snap: VehicleSnapshot) -> list[Message]:
-    present = _SENSORS | _CONTROL | _MOTORS | _PREARM
-    enabled = _SENSORS | _PREARM | (_CONTROL | _MOTORS if snap.armed else 0)
-    health = (_SENSORS | _CONTROL | _PREARM if snap.plant_ok else 0) | (0 if snap.detected else _MOTORS)
+    flown = _CONTROL | _MOTORS if snap.armed else 0
+    motors = 0 if snap.detected else _MOTORS
+    if snap.sensor_bits is None:                 # the plant's exact state
+        present = _SENSORS | _CONTROL | _MOTORS | _PREARM
+        enabled = _SENSORS | _PREARM | flown
+        health = (_SENSORS | _CONTROL | _PREARM if snap.plant_ok else 0) | motors
+    else:
+        s_present, s_enabled, s_health = snap.sensor_bits
+        present = s_present | _CONTROL | _MOTORS
+        enabled = s_enabled | flown
+        health = s_health | (_CONTROL if snap.plant_ok else 0) | motors
+    errors = [_int(n, 0, UINT16_MAX) for n in snap.errors]
     return [aftc.MAVLink_sys_status_message(
         present, enabled, health, _int(snap.load * 1000, 0, 1000),
         UINT16_MAX, -1, -1,                      # battery voltage, current, remaining: not sent
-        0, 0, 0, 0, 0, 0)]
+        0, 0, *errors)]
 
 
 def estimator_status(snap: VehicleSnapshot) -> list[Message]:

@@ -300,6 +300,30 @@ def test_sys_status():
     assert not healthy.onboard_control_sensors_enabled & (xy | motors)
 
 
+def test_sys_status_on_the_exact_state_is_todays_bits_to_the_bit():
+    s = one("SYS_STATUS", snapshot(detected=False))
+    assert (s.onboard_control_sensors_present, s.onboard_control_sensors_enabled,
+            s.onboard_control_sensors_health) == (0x1000FC23, 0x1000FC23, 0x1000FC23)   # as before health.py
+    assert (s.errors_count1, s.errors_count2, s.errors_count3, s.errors_count4) == (0, 0, 0, 0)
+
+
+def test_sys_status_on_sensors_sends_the_vehicles_sensor_bits_and_the_estimators_refusals():
+    gyro, mag, gps = (aftc.MAV_SYS_STATUS_SENSOR_3D_GYRO, aftc.MAV_SYS_STATUS_SENSOR_3D_MAG,
+                      aftc.MAV_SYS_STATUS_SENSOR_GPS)
+    ahrs, prearm = aftc.MAV_SYS_STATUS_AHRS, aftc.MAV_SYS_STATUS_PREARM_CHECK
+    motors, xy = aftc.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS, aftc.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    snap = snapshot(detected=False, sensor_bits=(gyro | mag | ahrs | prearm, gyro | mag | ahrs | prearm, gyro | prearm),
+                    errors=(3, 70000, 12, 1))
+    s = one("SYS_STATUS", snap)
+    assert s.onboard_control_sensors_present & (gyro | mag | ahrs | prearm | gps) == gyro | mag | ahrs | prearm
+    assert s.onboard_control_sensors_present & (motors | xy) == motors | xy
+    assert s.onboard_control_sensors_health & (gyro | mag | ahrs | prearm) == gyro | prearm
+    assert s.onboard_control_sensors_health & (motors | xy) == motors | xy      # plant there, no fault
+    assert (s.errors_count1, s.errors_count2, s.errors_count3, s.errors_count4) == (3, 65535, 12, 1)
+    lost = one("SYS_STATUS", dataclasses.replace(snap, plant_ok=False))
+    assert lost.onboard_control_sensors_health & xy == 0
+
+
 def test_plant_lost_in_flight():
     """What repeats while the plant is lost, armed: EMERGENCY, and the plant's sensors and
     every control loop (enabled, armed) unhealthy; the motors' health is the FDI's."""
