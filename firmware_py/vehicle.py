@@ -53,7 +53,7 @@ from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, 
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
 from firmware_py.estimation import StateEstimation
 from firmware_py.frames import Home
-from firmware_py.health import HealthInputs, sensor_bits
+from firmware_py.health import ACCEL, AHRS, BARO, GPS, GYRO, MAG, HealthInputs, sensor_bits
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil_sensors import FIELDS_ACCEL, FIELDS_GYRO, FIELDS_MAG, FIELDS_PRESSURE_ALT
 from firmware_py.mavlink.mission import MissionItem
@@ -326,6 +326,9 @@ class Vehicle:
             ok, why = self.estimation.ready()
             if not ok:
                 return why
+            why = self._sensor_failure()
+            if why:
+                return why
         if x is None or not self.plant_ok:
             return "no vehicle state (plant not running?)"
         if abs(x[X_PHI]) > MAX_TILT_TO_ARM or abs(x[X_THETA]) > MAX_TILT_TO_ARM:
@@ -593,17 +596,28 @@ class Vehicle:
             estimator=None if self.estimation is None else self.estimation.status(),
             **self._sensor_health())
 
-    def health_inputs(self) -> HealthInputs | None:
+    def _sensor_failure(self) -> str | None:
+        """The first unhealthy sensor (a pre-arm check: the estimator's convergence is judged on
+        its own clock, which stops while every IMU sample is refused)."""
+        bits = sensor_bits(self.health_inputs(prearm_ok=False)).health
+        for bit, name in ((GYRO, "gyro"), (ACCEL, "accelerometer"), (MAG, "magnetometer"),
+                          (BARO, "barometer"), (GPS, "GPS"), (AHRS, "attitude estimate")):
+            if not bits & bit:
+                return f"{name} unhealthy (stale or refused samples)"
+        return None
+
+    def health_inputs(self, prearm_ok: bool | None = None) -> HealthInputs | None:
         """What the SYS_STATUS sensor bits are made of (firmware_py/health.py); None on the
-        plant's exact state."""
+        plant's exact state. prearm_ok: the pre-arm verdict, else computed."""
         est = self.estimation
         if est is None:
             return None
+        if prearm_ok is None:
+            prearm_ok = not self.armed and self.prearm_failure() is None
         ekf = est.ekf
         return HealthInputs(now=self._sensor_t, plant_ok=self.plant_ok, seen=dict(self._seen),
                             accepted=est.health_inputs(), ratios=ekf.test_ratios(), faults=ekf.faults,
-                            aligned=ekf.aligned, armed=self.armed,
-                            prearm_ok=not self.armed and self.prearm_failure() is None)
+                            aligned=ekf.aligned, armed=self.armed, prearm_ok=prearm_ok)
 
     def _sensor_health(self) -> dict:
         """The snapshot's sensor_bits and error counts (the estimator's refusals), flying on sensors."""
