@@ -55,7 +55,7 @@ log = logging.getLogger("aftc.autopilot")
 
 COMPID = aftc.MAV_COMP_ID_AUTOPILOT1
 PLANT_COMMANDS = (aftc.MAV_CMD_AFTC_INJECT_MOTOR_FAULT, aftc.MAV_CMD_AFTC_CLEAR_MOTOR_FAULTS,
-                  aftc.MAV_CMD_INJECT_FAILURE)
+                  aftc.MAV_CMD_AFTC_PAYLOAD, aftc.MAV_CMD_INJECT_FAILURE)
 PLANT_ACK_TIMEOUT_S = 0.5
 PLANT_ACK_RETRIES = 3
 SERVICE_PERIOD_S = 0.01          # wall: how often the shell should call service() at least

@@ -1,4 +1,5 @@
-"""`aftc fault inject|clear|watch`: motor faults in the plant at run time, and what the vehicle sees.
+"""`aftc fault inject|clear|payload|drop|gps|watch`: motor faults and other plant events at run
+time, and what the vehicle sees.
 
 Choices:
 - inject / clear go to the autopilot (component 1), which forwards them to the plant and
@@ -11,6 +12,11 @@ Choices:
 - Every argument is checked by argparse (exit 2, before any network I/O): motor 1-4, loss
   0-1 or 0-100% and finite, --at > 0, --in >= 0, not both; --loss is required for loe and
   ignored for off / stuck (an off motor has no thrust, a stuck one keeps its speed).
+- payload / drop send MAV_CMD_AFTC_PAYLOAD (p1 mass, p2-p4 offset, p5 delay = --in, p6 onset
+  = --at; drop is mass 0); --mass > 0 and finite, --offset three finite numbers X,Y,Z (m,
+  body FLU, default 0,0,0); the plant refuses what it cannot carry (too heavy, too far from
+  the reference point, nothing to drop) with its reason. gps --off / --on sends
+  MAV_CMD_INJECT_FAILURE (FAILURE_UNIT_SENSOR_GPS, FAILURE_TYPE_OFF / _OK), onset now.
 - A refusal prints the vehicle's (or the plant's) STATUSTEXT reason and exits 1.
 - watch prints one line per AFTC_FAULT_STATUS, thinned to ~2 Hz of wall time (the stream
   is 10 Hz of vehicle time, ~170 lines/s in a fast lockstep run) but always printed when
@@ -49,6 +55,14 @@ def _loss(text: str) -> float:
 
 _onset = checked(_number, lambda v: v > 0, "must be > 0 (simulated seconds)", "onset")
 _delay = checked(_number, lambda v: v >= 0, "must be >= 0 (simulated seconds)", "delay")
+_mass = checked(_number, lambda v: v > 0, "payload mass must be > 0 kg (drop it with `aftc fault drop`)", "mass")
+
+
+def _offset(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"offset must be X,Y,Z (m, body FLU): {text!r}")
+    return tuple(_number(v) for v in parts)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -64,9 +78,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     inj.add_argument("--motor", type=_motor, required=True, metavar="N", help="motor 1-4")
     inj.add_argument("--loss", type=_loss, metavar="F", help="loss 0-1 or 0-100%% (required for loe)")
     inj.add_argument("--type", choices=KINDS, default="loe", help="fault type (default loe)")
-    when = inj.add_mutually_exclusive_group()
-    when.add_argument("--at", type=_onset, metavar="T", help="onset at simulated time T s")
-    when.add_argument("--in", dest="delay", type=_delay, metavar="S", help="onset S simulated s from now")
+    _when(inj)
     _via(inj)
     link_options(inj, VEHICLE_WAIT_S, TIMEOUT_HELP)
     inj.set_defaults(fault_parser=inj)
@@ -77,6 +89,31 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     _via(clr)
     link_options(clr, VEHICLE_WAIT_S, TIMEOUT_HELP)
     clr.set_defaults(fault_parser=clr)
+
+    pay = sub.add_parser("payload", help="pick up a payload in the plant",
+                         description="A point mass picked up at an offset from the body's reference point "
+                                     "(the autopilot is not told); now, at a simulated time, or after a delay.")
+    pay.add_argument("--mass", type=_mass, required=True, metavar="KG", help="payload mass (kg, > 0)")
+    pay.add_argument("--offset", type=_offset, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
+                     help="where it hangs, m, body FLU (x forward, y left, z up) from the reference point (default 0,0,0)")
+    _when(pay)
+    link_options(pay, VEHICLE_WAIT_S, TIMEOUT_HELP)
+    pay.set_defaults(fault_parser=pay)
+
+    drop = sub.add_parser("drop", help="drop the payload the plant carries",
+                          description="Drop the payload picked up with `aftc fault payload`.")
+    _when(drop)
+    link_options(drop, VEHICLE_WAIT_S, TIMEOUT_HELP)
+    drop.set_defaults(fault_parser=drop)
+
+    gps = sub.add_parser("gps", help="switch the plant's GPS off or back on",
+                         description="A GPS outage at the plant (MAV_CMD_INJECT_FAILURE, FAILURE_UNIT_SENSOR_GPS): "
+                                     "no HIL_GPS sent while off; onset now. Needs realistic sensors.")
+    state = gps.add_mutually_exclusive_group(required=True)
+    state.add_argument("--off", dest="gps_on", action="store_false", help="stop sending GPS fixes")
+    state.add_argument("--on", dest="gps_on", action="store_true", help="send them again")
+    link_options(gps, VEHICLE_WAIT_S, TIMEOUT_HELP)
+    gps.set_defaults(fault_parser=gps)
 
     w = sub.add_parser("watch", help="print the vehicle's fault estimates and events live",
                        description="One line per fault status (~2 Hz): vehicle time, loss estimate per "
@@ -90,6 +127,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _when(p: argparse.ArgumentParser) -> None:
+    when = p.add_mutually_exclusive_group()
+    when.add_argument("--at", type=_onset, metavar="T", help="onset at simulated time T s")
+    when.add_argument("--in", dest="delay", type=_delay, metavar="S", help="onset S simulated s from now")
+
+
 def _via(p: argparse.ArgumentParser) -> None:
     p.add_argument("--via", choices=["dialect", "inject-failure"], default="dialect",
                    help="dialect: MAV_CMD_AFTC_*_MOTOR_FAULT(S) (default); inject-failure: "
@@ -97,7 +140,8 @@ def _via(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    return {"inject": _inject, "clear": _clear, "watch": _watch}[args.fault_command](args)
+    return {"inject": _inject, "clear": _clear, "payload": _payload, "drop": _payload, "gps": _gps,
+            "watch": _watch}[args.fault_command](args)
 
 
 # --- inject / clear ------------------------------------------------------------------------------
@@ -114,8 +158,20 @@ def inject_params(args) -> tuple[int, tuple[float, ...]]:
     return aftc.MAV_CMD_AFTC_INJECT_MOTOR_FAULT, (args.motor, loss, code, args.delay or 0.0, args.at or 0.0)
 
 
+def payload_params(args) -> tuple[int, tuple[float, ...]]:
+    """(command, params) of a payload or drop request (arguments already checked)."""
+    from firmware_py.mavlink.dialect import aftc
+    mass, offset = (args.mass, args.offset) if args.fault_command == "payload" else (0.0, (0.0, 0.0, 0.0))
+    return aftc.MAV_CMD_AFTC_PAYLOAD, (mass, *offset, args.delay or 0.0, args.at or 0.0)
+
+
 def describe(args) -> str:
-    what = f"motor {args.motor} " + (f"loss {100 * args.loss:g}% (loe)" if args.type == "loe" else args.type)
+    if args.fault_command == "payload":
+        what = f"payload {args.mass:g} kg at {','.join(f'{v:g}' for v in args.offset)} m"
+    elif args.fault_command == "drop":
+        what = "payload drop"
+    else:
+        what = f"motor {args.motor} " + (f"loss {100 * args.loss:g}% (loe)" if args.type == "loe" else args.type)
     if args.at is not None:
         return f"{what} at t={args.at:g} s"
     if args.delay:
@@ -157,6 +213,20 @@ def _inject(args) -> int:
     command, params = inject_params(args)
     what = describe(args)
     return _send(args, command, params, f"fault injected: {what}", f"fault not injected: {what}")
+
+
+def _payload(args) -> int:
+    command, params = payload_params(args)
+    what = describe(args)
+    return _send(args, command, params, f"{what}: sent", f"{what} refused")
+
+
+def _gps(args) -> int:
+    from firmware_py.mavlink.dialect import aftc
+    failure = aftc.FAILURE_TYPE_OK if args.gps_on else aftc.FAILURE_TYPE_OFF
+    what = f"GPS {'on' if args.gps_on else 'off'}"
+    return _send(args, aftc.MAV_CMD_INJECT_FAILURE, (aftc.FAILURE_UNIT_SENSOR_GPS, failure, 0),
+                 f"{what}: sent", f"{what} refused")
 
 
 def _clear(args) -> int:

@@ -11,13 +11,20 @@ addressed to it from ground stations.
   unused params at 0 gets the delay; an onset already past means now).
   Over COMMAND_INT p5 is the integer field x, whole seconds (0 to use the delay).
 - MAV_CMD_AFTC_CLEAR_MOTOR_FAULTS: p1 motor 1-4, 0 all.
-- MAV_CMD_INJECT_FAILURE (as PX4's failure injector): p1 FAILURE_UNIT_SYSTEM_MOTOR
-  (other units UNSUPPORTED), p2 FAILURE_TYPE_OK (clear), _OFF, _STUCK (others
-  UNSUPPORTED), p3 instance 0 = all motors, 1-4 one; onset now.
+- MAV_CMD_AFTC_PAYLOAD (dialect): p1 mass kg (0 drops the payload carried), p2-p4 offset
+  x, y, z (m, body FLU, from the reference point), p5 delay, p6 absolute onset (as the
+  motor fault's p4, p5; over COMMAND_INT x and y, whole seconds). A payload the plant
+  refuses (too heavy, too far, nothing to drop, ...: events.py) is DENIED with its reason.
+- MAV_CMD_INJECT_FAILURE (as PX4's failure injector): p1 FAILURE_UNIT_SYSTEM_MOTOR,
+  p2 FAILURE_TYPE_OK (clear), _OFF, _STUCK, p3 instance 0 = all motors, 1-4 one; or p1
+  FAILURE_UNIT_SENSOR_GPS, p2 _OFF (HIL_GPS no longer sent; the receiver keeps running)
+  or _OK (sent again), p3 instance 0 or 1 (one receiver). Other units and types
+  UNSUPPORTED; onset now.
 
 A NaN or out-of-range parameter is DENIED with the reason (STATUSTEXT); integers must
 be whole numbers. Times travel as float32 and are read as the decimal the sender
-wrote (0.2, not 0.200000003). The onset itself is announced by the plant when it happens.
+wrote (0.2, not 0.200000003), a payload's mass and offset too. The onset itself is
+announced by the plant when it happens.
 """
 from __future__ import annotations
 
@@ -33,6 +40,7 @@ from sim_bridge.plant.plant import Plant
 def register(dispatcher: CommandDispatcher, plant: Plant) -> None:
     dispatcher.register(aftc.MAV_CMD_AFTC_INJECT_MOTOR_FAULT, lambda cmd: inject_motor_fault(plant, cmd))
     dispatcher.register(aftc.MAV_CMD_AFTC_CLEAR_MOTOR_FAULTS, lambda cmd: clear_motor_faults(plant, cmd))
+    dispatcher.register(aftc.MAV_CMD_AFTC_PAYLOAD, lambda cmd: payload(plant, cmd))
     dispatcher.register(aftc.MAV_CMD_INJECT_FAILURE, lambda cmd: inject_failure(plant, cmd))
 
 
@@ -40,13 +48,26 @@ def inject_motor_fault(plant: Plant, cmd: Command) -> Outcome:
     motor = _integer(cmd, 1, 1, 4)
     kind = FAULT_KINDS[_integer(cmd, 3, 0, len(FAULT_KINDS) - 1)]
     loss = cmd.number(2, 0.0, 1.0) if kind == "loe" else 0.0
-    absolute = cmd.params[4]
-    if not absolute > 0:                                  # 0, negative or NaN
-        onset = plant.time_s + _decimal(cmd.number(4, 0.0))
-    else:
-        onset = _decimal(cmd.number(5, 0.0))
-    plant.inject(motor, loss, kind, onset)
+    plant.inject(motor, loss, kind, _onset(plant, cmd, 4, 5))
     return Outcome()
+
+
+def payload(plant: Plant, cmd: Command) -> Outcome:
+    mass = _decimal(cmd.number(1, 0.0))
+    offset = tuple(_decimal(cmd.number(k)) for k in (2, 3, 4))
+    onset = _onset(plant, cmd, 5, 6)
+    try:
+        plant.payload(mass, offset, onset)
+    except ValueError as error:
+        raise CommandDenied(str(error)) from None
+    return Outcome()
+
+
+def _onset(plant: Plant, cmd: Command, delay: int, absolute: int) -> float:
+    """The onset of param<absolute> if > 0, else now + param<delay> (>= 0)."""
+    if not cmd.params[absolute - 1] > 0:                  # 0, negative or NaN
+        return plant.time_s + _decimal(cmd.number(delay, 0.0))
+    return _decimal(cmd.number(absolute, 0.0))
 
 
 def clear_motor_faults(plant: Plant, cmd: Command) -> Outcome:
@@ -57,9 +78,11 @@ def clear_motor_faults(plant: Plant, cmd: Command) -> Outcome:
 def inject_failure(plant: Plant, cmd: Command) -> Outcome:
     unit = _integer(cmd, 1, 0, 255)
     failure = _integer(cmd, 2, 0, 255)
+    if unit == aftc.FAILURE_UNIT_SENSOR_GPS:
+        return _gps_failure(plant, failure, _integer(cmd, 3, 0, 1))
     instance = _integer(cmd, 3, 0, 4)
     if unit != aftc.FAILURE_UNIT_SYSTEM_MOTOR:
-        return Outcome(aftc.MAV_RESULT_UNSUPPORTED, f"plant simulates motor failures only, not unit {unit}")
+        return Outcome(aftc.MAV_RESULT_UNSUPPORTED, f"plant simulates motor and GPS failures only, not unit {unit}")
     if failure == aftc.FAILURE_TYPE_OK:
         plant.clear(instance)
         return Outcome()
@@ -68,6 +91,16 @@ def inject_failure(plant: Plant, cmd: Command) -> Outcome:
         return Outcome(aftc.MAV_RESULT_UNSUPPORTED, f"failure type {failure} not simulated")
     for motor in range(1, 5) if instance == 0 else (instance,):
         plant.inject(motor, 0.0, kind)
+    return Outcome()
+
+
+def _gps_failure(plant: Plant, failure: int, instance: int) -> Outcome:
+    if failure not in (aftc.FAILURE_TYPE_OFF, aftc.FAILURE_TYPE_OK):
+        return Outcome(aftc.MAV_RESULT_UNSUPPORTED, f"GPS failure type {failure} not simulated (OFF and OK only)")
+    try:
+        plant.set_gps(failure == aftc.FAILURE_TYPE_OK)
+    except ValueError as error:
+        raise CommandDenied(str(error)) from None
     return Outcome()
 
 

@@ -30,7 +30,8 @@ counted as lag. Rotor commands are the latest received (zero-order hold); none f
 `command_timeout_s` (autopilot gone) or disarmed: rotors commanded to 0.
 
 Both: AFTC_PLANT_TRUTH every `truth_period_s` of simulated time and whenever a fault
-takes effect or is cleared (then with a STATUSTEXT from the plant); commands
+takes effect or is cleared, a payload is picked up or dropped, the GPS goes off or comes
+back (then with a STATUSTEXT from the plant); commands
 COMMAND_LONG / COMMAND_INT for (sysid, PLANT_COMPID) go to fault_commands through a
 CommandDispatcher (acks to the sender's ids). Undecodable bytes are counted per
 datagram, never raised; a datagram carries whole frames, so a truncated frame at its
@@ -225,7 +226,7 @@ class HilServer:
                 self._out.append(encode_hil_state(self._tx, p.time_usec, p.state, p.sensors.home,
                                                   p.specific_force[0]))
         for event in events:
-            severity = aftc.MAV_SEVERITY_INFO if event.kind == "clear" else aftc.MAV_SEVERITY_WARNING
+            severity = aftc.MAV_SEVERITY_INFO if event.is_recovery else aftc.MAV_SEVERITY_WARNING
             for msg in statustext(event.text(), severity):
                 self._emit(msg)
 

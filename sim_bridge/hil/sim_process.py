@@ -2,6 +2,7 @@
 
     aftc-sim --lockstep --fault 1:0.55@40
     aftc-sim --instance 1 --speedup 2 --start 0,0,5,0 --duration 60
+    aftc-sim --lockstep --plant 6dof --sensors realistic --gps-outage 30:10
 
 A thin asyncio shell around HilServer: one UDP socket (--bind, default 127.0.0.1 on
 a free port) talking to the autopilot at --autopilot (default 127.0.0.1:4560+N).
@@ -14,7 +15,9 @@ one line and exit 2, a socket that cannot be bound exit 1.
 Choices: --start is in the paper's frame (x, y, z up in m, yaw psi in rad; z > 0
 starts in the air); --noise-std takes per-group standard deviations of the measured
 state, `pos=M,vel=MPS,att=RAD,rate=RADPS` (any subset, default no noise), seeded
-by --noise-seed (default 0) so a noisy flight is reproducible. Addresses are IPv4,
+by --noise-seed (default 0) so a noisy flight is reproducible. --gps-outage START:DURATION
+(simulated s, repeatable) stops delivering HIL_GPS from START for DURATION (realistic
+sensors only: with ideal ones there is no GPS to lose, refused). Addresses are IPv4,
 resolved once at start.
 """
 from __future__ import annotations
@@ -35,6 +38,7 @@ from firmware_py.mavlink.ports import HIL_PORT, LOOPBACK, MAX_INSTANCE, sysid_of
 from firmware_py.realtime import add_realtime_options, apply_realtime_options
 from firmware_py.mavlink.udp import SPIN_S, add_hil_options, bound_socket, spin_receive
 from sim_bridge.plant import world
+from sim_bridge.plant.events import GpsOutage
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.hil.server import HilServer
 from sim_bridge.plant.plant import NOISE_GROUPS, Plant, initial_state, noise_std
@@ -91,6 +95,13 @@ def _fault(text: str) -> MotorFault:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def _gps_outage(text: str) -> GpsOutage:
+    try:
+        return GpsOutage.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def _noise(text: str) -> np.ndarray:
     groups = {}
     for item in text.split(","):
@@ -141,6 +152,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="plant period as a rate (default 500 Hz, 2 RK4 substeps each)")
     p.add_argument("--fault", type=_fault, action="append", default=[], metavar="SPEC",
                    help="scheduled motor fault MOTOR:LOSS@T[:loe|off|stuck], repeatable (e.g. 1:0.55@40)")
+    p.add_argument("--gps-outage", type=_gps_outage, action="append", default=[], metavar="START:DURATION",
+                   help="no HIL_GPS from START for DURATION simulated s, repeatable (realistic sensors)")
     p.add_argument("--noise-std", type=_noise, metavar="pos=M,vel=MPS,att=RAD,rate=RADPS",
                    help="measurement noise std per group (default none)")
     p.add_argument("--noise-seed", type=int, default=0, metavar="SEED", help="seed of the measurement noise (default 0)")
@@ -256,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         plant = Plant(args.airframe, x0=args.start, period_usec=args.period_usec, faults=args.fault,
                       noise=args.noise_std, noise_seed=args.noise_seed, world=world.from_args(args),
-                      vehicle=args.world_vehicle)
+                      vehicle=args.world_vehicle, gps_outages=args.gps_outage)
         server = HilServer(plant, sysid, args.lockstep, speedup=args.speedup, duration_s=args.duration)
     except ValueError as error:
         parser.error(str(error))

@@ -89,6 +89,13 @@ def parse(argv):
     (["fault", "inject", "--motor", "1", "--type", "off", "--via", "inject-failure", "--in", "1"], "need --via dialect"),
     (["fault", "clear", "--motor", "0"], "motor must be 1-4"),
     (["fault", "watch", "--duration", "-1"], "must be > 0"),
+    (["fault", "payload", "--mass", "0"], "payload mass must be > 0 kg (drop it with `aftc fault drop`): '0'"),
+    (["fault", "payload", "--mass", "nan"], "must be finite: 'nan'"),
+    (["fault", "payload", "--mass", "0.4", "--offset", "0,0"], "offset must be X,Y,Z (m, body FLU): '0,0'"),
+    (["fault", "payload", "--mass", "0.4", "--offset", "0,inf,0"], "must be finite: 'inf'"),
+    (["fault", "payload", "--mass", "0.4", "--at", "-3"], "must be > 0 (simulated seconds): '-3'"),
+    (["fault", "drop", "--in", "-1"], "must be >= 0 (simulated seconds): '-1'"),
+    (["fault", "gps"], "one of the arguments --off --on is required"),
     (["fly", "--takeoff-alt", "0.1"], "within [0.5, 100]"),
     (["fly", "--timeout", "nan"], "must be finite"),
 ])
@@ -115,6 +122,15 @@ def test_inject_parameters_of_both_routes():
     assert cmd_fault.inject_params(a) == (aftc.MAV_CMD_INJECT_FAILURE,
                                           (aftc.FAILURE_UNIT_SYSTEM_MOTOR, aftc.FAILURE_TYPE_STUCK, 4))
     assert cmd_fault.describe(a) == "motor 4 stuck now"
+
+
+def test_payload_parameters():
+    a = parse(["fault", "payload", "--mass", "0.4", "--offset", "0.05,0,-0.1", "--at", "30"])
+    assert cmd_fault.payload_params(a) == (aftc.MAV_CMD_AFTC_PAYLOAD, (0.4, 0.05, 0.0, -0.1, 0.0, 30.0))
+    assert cmd_fault.describe(a) == "payload 0.4 kg at 0.05,0,-0.1 m at t=30 s"
+    a = parse(["fault", "drop", "--in", "2"])
+    assert cmd_fault.payload_params(a) == (aftc.MAV_CMD_AFTC_PAYLOAD, (0.0, 0.0, 0.0, 0.0, 2.0, 0.0))
+    assert cmd_fault.describe(a) == "payload drop in 2 s"
 
 
 def _decoded(msg, comp: int = 1):

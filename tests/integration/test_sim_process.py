@@ -298,6 +298,72 @@ def test_fault_commands_on_a_fake_clock():
     assert server.plant.eff[0].tolist() == [1, 1, 1, 1]
 
 
+def test_payload_and_gps_commands_on_a_fake_clock():
+    """MAV_CMD_AFTC_PAYLOAD (p1 mass, p2-p4 offset, p5 delay, p6 onset) and MAV_CMD_INJECT_FAILURE
+    on the GPS unit, handled by the plant: announced when they happen, DENIED with the plant's
+    reason."""
+    from sim_bridge.plant.world import from_flags
+    world = from_flags(["--plant", "6dof", "--sensors", "realistic"])
+    server, ap = HilServer(Plant(x0=initial_state(z=5.0), world=world), SYSID, lockstep=True), Peer()
+    server.start(0.0)
+    server.datagrams_to_send(0.0)
+    payload, gps = aftc.MAV_CMD_AFTC_PAYLOAD, aftc.FAILURE_UNIT_SENSOR_GPS
+
+    def send(msg):
+        server.receive_datagram(ap.command(msg), 0.0)
+        return ap.decode(server.datagrams_to_send(0.0))
+
+    def ack(msgs):
+        (a,) = of_type(msgs, "COMMAND_ACK")
+        return a.result
+
+    def texts(msgs):
+        return "".join(m.text for m in of_type(msgs, "STATUSTEXT"))
+
+    hover = server.plant.body.hover_omega
+    assert ack(send(command_long(payload, 0.4, 0.05, 0, -0.1, 0.004, NAN))) == ACCEPTED   # in 4 ms
+    assert server.plant.truth().payload_kg == 0.0
+    seen, t = [], 0
+    for _ in range(3):
+        server.receive_datagram(ap.answer(t, [hover] * 4), 0.0)
+        seen += ap.decode(server.datagrams_to_send(0.0))
+        t += DT_USEC
+    assert texts(seen) == "Plant: payload 0.4 kg picked up at (0.05, 0, -0.1) m FLU at 0.004 s"
+    assert server.plant.truth().payload_kg == 0.4 and server.plant.payload_offset == (0.05, 0.0, -0.1)
+    for params, why in [((NAN,), "param1 is not a number"), ((-1.0,), "param1 out of range [0, inf]"),
+                        ((0.2, NAN), "param2 is not a number"),
+                        ((0.2,), "already carrying a payload of 0.4 kg: drop it first")]:
+        out = send(command_long(payload, *params))
+        assert ack(out) == DENIED and why in texts(out), texts(out)
+    out = send(command_long(payload, 0.0))                                            # mass 0: drop now
+    assert ack(out) == ACCEPTED and texts(out) == "Plant: payload 0.4 kg dropped at 0.006 s"
+    for params, why in [((0.0,), "no payload to drop: the vehicle carries nothing"),
+                        ((5.0,), "payload 5 kg too heavy: hover thrust 58.8 N"),
+                        ((0.2, 0.3), "payload offset [0.3, 0.0, 0.0] m is 0.3 m from the reference point, "
+                                     "beyond the arm length 0.24 m")]:
+        out = send(command_long(payload, *params))
+        assert ack(out) == DENIED and why in texts(out), texts(out)
+    # COMMAND_INT: x (p5) whole seconds of delay, y (p6) the absolute onset: at 1 s
+    out = send(aftc.MAVLink_command_int_message(*PLANT, 0, payload, 0, 0, 0.2, 0, 0, 0, 0, 1, 0))
+    assert ack(out) == ACCEPTED and server.plant.truth().payload_kg == 0.0
+
+    out = send(command_long(FAILURE, gps, aftc.FAILURE_TYPE_OFF, 0))
+    assert ack(out) == ACCEPTED and texts(out) == "Plant: GPS off (no fixes delivered) at 0.006 s"
+    assert of_type(out, "STATUSTEXT")[0].severity == aftc.MAV_SEVERITY_WARNING
+    assert not server.plant.truth().gps_delivered
+    out = send(command_long(FAILURE, gps, aftc.FAILURE_TYPE_OK, 1))
+    assert ack(out) == ACCEPTED and texts(out) == "Plant: GPS back at 0.006 s"
+    assert of_type(out, "STATUSTEXT")[0].severity == aftc.MAV_SEVERITY_INFO
+    assert ack(send(command_long(FAILURE, gps, aftc.FAILURE_TYPE_GARBAGE, 0))) == UNSUPPORTED
+    out = send(command_long(FAILURE, gps, aftc.FAILURE_TYPE_OFF, 2))
+    assert ack(out) == DENIED and "param3 out of range [0, 1]" in texts(out)
+    ideal = HilServer(Plant(x0=initial_state(z=5.0)), SYSID, lockstep=True)
+    ideal.receive_datagram(ap.command(command_long(FAILURE, gps, aftc.FAILURE_TYPE_OFF, 0)), 0.0)
+    out = ap.decode(ideal.datagrams_to_send(0.0))
+    assert ack(out) == DENIED and "no GPS to switch: the plant has ideal sensors" in texts(out)
+    assert server.plant.truth().gps_delivered
+
+
 def test_garbage_is_counted_and_never_raises():
     server, ap = HilServer(Plant(), SYSID, lockstep=True), Peer()
     server.start(0.0)
@@ -495,7 +561,8 @@ def test_real_time_with_duration_over_udp():
 
 @pytest.mark.parametrize("args", [["--rate", "abc"], ["--fault", "9:0.5@1"], ["--lockstep", "--speedup", "2"],
                                   ["--start", "0,0,-1,0"], ["--noise-std", "pos=-1"], ["--cpu", "4096"],
-                                  ["--bogus"]])
+                                  ["--bogus"], ["--gps-outage", "30"], ["--gps-outage", "5:-1"],
+                                  ["--gps-outage", "5:10"]])            # the last: ideal sensors have no GPS
 def test_bad_cli_argument_is_one_line_and_exit_2(args):
     r = subprocess.run([sys.executable, "-m", "sim_bridge.hil.sim_process", *args], cwd=ROOT,
                        capture_output=True, text=True, timeout=30)

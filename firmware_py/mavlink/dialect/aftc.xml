@@ -40,6 +40,16 @@
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>
       </entry>
+      <entry value="52602" name="MAV_CMD_AFTC_PAYLOAD" hasLocation="false" isDestination="false">
+        <description>Pick up (mass > 0) or drop (mass 0) a payload in the simulated plant: a point mass at an offset from the body's reference point. Handled by the plant; the autopilot only routes it and is not told.</description>
+        <param index="1" label="Mass" units="kg" minValue="0">Payload mass; 0 drops the payload carried.</param>
+        <param index="2" label="X" units="m">Offset forward (body FLU) from the reference point.</param>
+        <param index="3" label="Y" units="m">Offset left (body FLU).</param>
+        <param index="4" label="Z" units="m">Offset up (body FLU).</param>
+        <param index="5" label="Delay" units="s" minValue="0">Delay from reception to the change, in simulated seconds (0 = now).</param>
+        <param index="6" label="Onset" units="s">Absolute time of the change in simulated seconds (0, NaN or negative: use Delay).</param>
+        <param index="7">Empty.</param>
+      </entry>
     </enum>
   </enums>
   <messages>
