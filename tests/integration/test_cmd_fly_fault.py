@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from firmware_py.core.trajectories import Square
@@ -296,3 +297,50 @@ def test_fault_inject_both_routes_clear_and_watch_in_hover(tmp_path):
         r = run_aftc("fault", "inject", "--motor", "1", "--type", "off", "--via", "inject-failure", "--connect", api(s))
         one_error_line(r, 1, "aftc fault: fault not injected: motor 1 off now: DENIED: ")
         assert "SYS_FAILURE_EN = 0" in r.stderr.splitlines()[-1]
+
+
+def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarray, list[str]]:
+    """(vehicle time s, altitude m) of LOCAL_POSITION_NED up to vehicle time until_s, and the
+    STATUSTEXTs seen meanwhile; bounded by wall_timeout_s."""
+    rows, texts = [], []
+    deadline = time.monotonic() + wall_timeout_s
+    while time.monotonic() < deadline:
+        m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+        assert m is not None, "the vehicle stopped reporting"
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+            continue
+        rows.append((m.time_boot_ms * 1e-3, -m.z))
+        if rows[-1][0] >= until_s:
+            return np.array(rows), texts
+    raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+
+
+def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
+    """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
+    2 m hover: the autopilot is not told; its observer takes the weight. Measured: the altitude
+    dips 21 mm about 0.25 s after the pick-up and climbs back (1.981 m 1 s after, 1.988 m 10 s
+    after), tilts < 0.04 rad while its rotors take the shifted CoM."""
+    with sitl(tmp_path, sim_args=("--plant", "6dof")) as s:
+        s.heartbeat()
+        assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
+        m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
+        assert m is not None
+        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 3.0
+        r = run_aftc("fault", "payload", "--mass", "1", "--offset", "0.1,0.05,-0.1", "--at", t_pick,
+                     "--connect", api_out(s))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == f"payload 1 kg at 0.1,0.05,-0.1 m at t={t_pick:g} s: sent: ACCEPTED"
+        alt, texts = altitudes(s, t_pick + 10.0)
+        r = run_aftc("fault", "payload", "--mass", "0.5", "--connect", api_out(s))
+        one_error_line(r, 1, "payload 0.5 kg at 0,0,0 m now refused: DENIED: AFTC_PAYLOAD: already carrying a payload of 1 kg")
+    assert f"Plant: payload 1 kg picked up at (0.1, 0.05, -0.1) m FLU at {t_pick:.3f} s" in texts, texts
+    before = alt[(alt[:, 0] > t_pick - 2) & (alt[:, 0] < t_pick), 1]
+    after = alt[alt[:, 0] >= t_pick]
+    low = after[np.argmin(after[:, 1])]
+    late = after[after[:, 0] >= t_pick + 9.0, 1]
+    print(f"payload: altitude {before.mean():.4f} m before, lowest {low[1]:.4f} m at +{low[0] - t_pick:.2f} s, "
+          f"{late.mean():.4f} m 9-10 s after")
+    assert abs(before.mean() - 2.0) < 0.005
+    assert 0.01 < 2.0 - low[1] < 0.05 and low[0] - t_pick < 1.0           # it dips, within a second
+    assert late.min() > low[1] + 0.005 and abs(late.mean() - 2.0) < 0.015   # and climbs back
