@@ -301,10 +301,14 @@ def test_fault_inject_both_routes_clear_and_watch_in_hover(tmp_path):
 
 def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarray, list[str]]:
     """(vehicle time s, altitude m) of LOCAL_POSITION_NED up to vehicle time until_s, and the
-    STATUSTEXTs seen meanwhile; bounded by wall_timeout_s."""
+    STATUSTEXTs seen meanwhile; bounded by wall_timeout_s; heartbeats sent."""
     rows, texts = [], []
     deadline = time.monotonic() + wall_timeout_s
+    beat = 0.0
     while time.monotonic() < deadline:
+        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
+            s.heartbeat()
+            beat = time.monotonic()
         m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
         assert m is not None, "the vehicle stopped reporting"
         if m.get_type() == "STATUSTEXT":
@@ -344,3 +348,74 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
     assert abs(before.mean() - 2.0) < 0.005
     assert 0.01 < 2.0 - low[1] < 0.05 and low[0] - t_pick < 1.0           # it dips, within a second
     assert late.min() > low[1] + 0.005 and abs(late.mean() - 2.0) < 0.015   # and climbs back
+
+
+def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[list, list[str]]:
+    """(vehicle time s, flags, pos_horiz_accuracy) of ESTIMATOR_STATUS up to vehicle time until_s
+    (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs; bounded; heartbeats sent."""
+    rows, texts, t = [], [], None
+    deadline = time.monotonic() + wall_timeout_s
+    beat = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
+            s.heartbeat()
+            beat = time.monotonic()
+        m = s.recv(["ESTIMATOR_STATUS", "LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+        assert m is not None, "the vehicle stopped reporting"
+        kind = m.get_type()
+        if kind == "STATUSTEXT":
+            texts.append(m.text)
+        elif kind == "LOCAL_POSITION_NED":
+            t = m.time_boot_ms * 1e-3
+            if t >= until_s:
+                return rows, texts
+        elif t is not None:
+            rows.append((t, m.flags, m.pos_horiz_accuracy))
+    raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+
+
+def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path):
+    """On realistic sensors (6-DOF), `aftc fault gps --off` in a 2 m hover: the plant stops
+    sending HIL_GPS, the EKF's horizontal accuracy grows and after its 5 s aiding timeout
+    (EKF_NOAID_TOUT) ESTIMATOR_STATUS drops EST_POS_HORIZ_ABS; `--on` brings it back."""
+    horiz_abs = aftc.ESTIMATOR_POS_HORIZ_ABS
+    with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "realistic", "--world-seed", "5")) as s:
+        s.heartbeat()
+        deadline = time.monotonic() + 120.0
+        while s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) != aftc.MAV_RESULT_ACCEPTED:
+            assert time.monotonic() < deadline, "the estimator did not converge"
+            time.sleep(0.2)
+        m = s.recv("LOCAL_POSITION_NED", timeout=60, cond=lambda m: m.z < -1.9)
+        assert m is not None
+        before, _ = estimator_until(s, m.time_boot_ms * 1e-3 + 2.0)
+        r = run_aftc("fault", "gps", "--off", "--connect", api_out(s))
+        assert r.returncode == 0 and r.stdout.strip() == "GPS off: sent: ACCEPTED", r.stderr
+        t_off = before[-1][0]
+        during, texts = estimator_until(s, t_off + 12.0)
+        r = run_aftc("fault", "gps", "--on", "--connect", api_out(s))
+        assert r.returncode == 0 and r.stdout.strip() == "GPS on: sent: ACCEPTED", r.stderr
+        t_on = during[-1][0]
+        after, texts_after = estimator_until(s, t_on + 5.0)
+        last = s.recv("LOCAL_POSITION_NED", timeout=5.0)
+    t_off = plant_time(texts, "Plant: GPS off (no fixes delivered) at ")
+    t_on = plant_time(texts_after, "Plant: GPS back at ")
+    assert all(f & horiz_abs for _, f, _ in before)
+    acc0 = max(a for _, _, a in before)
+    lost = [t for t, f, _ in during if not f & horiz_abs]
+    acc_max = max(a for _, _, a in during)
+    back = [t for t, f, _ in after if f & horiz_abs and t > t_on]
+    assert lost and back, (during, after)
+    print(f"GPS outage ({t_off:.3f} s to {t_on:.3f} s): accuracy {acc0:.2f} m before, {acc_max:.2f} m at most; "
+          f"EST_POS_HORIZ_ABS lost {lost[0] - t_off:.2f} s after the plant's off, back {back[0] - t_on:.2f} s "
+          f"after its on; accuracy {after[-1][2]:.2f} m {after[-1][0] - t_on:.1f} s after; altitude {-last.z:.2f} m")
+    assert acc0 < 1.0 and acc_max > 2 * acc0
+    assert 4.5 < lost[0] - t_off < 5.0 + 0.6    # 5 s aiding timeout from the last fix fused (<= 0.2 s before)
+    assert back[0] - t_on < 0.6 + 0.4 and after[-1][2] < 1.5   # the next fix (0.2 s + 0.12 s late), 2 Hz
+    assert -last.z > 1.0                                     # still flying
+
+
+def plant_time(texts: list[str], prefix: str) -> float:
+    """The simulated time of the plant's STATUSTEXT `prefix T s`."""
+    found = [float(x[len(prefix):].removesuffix(" s")) for x in texts if x.startswith(prefix)]
+    assert len(found) == 1, (prefix, texts)
+    return found[0]
