@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from firmware_py.core.trajectories import Square
@@ -89,6 +90,13 @@ def parse(argv):
     (["fault", "inject", "--motor", "1", "--type", "off", "--via", "inject-failure", "--in", "1"], "need --via dialect"),
     (["fault", "clear", "--motor", "0"], "motor must be 1-4"),
     (["fault", "watch", "--duration", "-1"], "must be > 0"),
+    (["fault", "payload", "--mass", "0"], "payload mass must be > 0 kg (drop it with `aftc fault drop`): '0'"),
+    (["fault", "payload", "--mass", "nan"], "must be finite: 'nan'"),
+    (["fault", "payload", "--mass", "0.4", "--offset", "0,0"], "offset must be X,Y,Z (m, body FLU): '0,0'"),
+    (["fault", "payload", "--mass", "0.4", "--offset", "0,inf,0"], "must be finite: 'inf'"),
+    (["fault", "payload", "--mass", "0.4", "--at", "-3"], "must be > 0 (simulated seconds): '-3'"),
+    (["fault", "drop", "--in", "-1"], "must be >= 0 (simulated seconds): '-1'"),
+    (["fault", "gps"], "one of the arguments --off --on is required"),
     (["fly", "--takeoff-alt", "0.1"], "within [0.5, 100]"),
     (["fly", "--timeout", "nan"], "must be finite"),
 ])
@@ -115,6 +123,15 @@ def test_inject_parameters_of_both_routes():
     assert cmd_fault.inject_params(a) == (aftc.MAV_CMD_INJECT_FAILURE,
                                           (aftc.FAILURE_UNIT_SYSTEM_MOTOR, aftc.FAILURE_TYPE_STUCK, 4))
     assert cmd_fault.describe(a) == "motor 4 stuck now"
+
+
+def test_payload_parameters():
+    a = parse(["fault", "payload", "--mass", "0.4", "--offset", "0.05,0,-0.1", "--at", "30"])
+    assert cmd_fault.payload_params(a) == (aftc.MAV_CMD_AFTC_PAYLOAD, (0.4, 0.05, 0.0, -0.1, 0.0, 30.0))
+    assert cmd_fault.describe(a) == "payload 0.4 kg at 0.05,0,-0.1 m at t=30 s"
+    a = parse(["fault", "drop", "--in", "2"])
+    assert cmd_fault.payload_params(a) == (aftc.MAV_CMD_AFTC_PAYLOAD, (0.0, 0.0, 0.0, 0.0, 2.0, 0.0))
+    assert cmd_fault.describe(a) == "payload drop in 2 s"
 
 
 def _decoded(msg, comp: int = 1):
@@ -280,3 +297,125 @@ def test_fault_inject_both_routes_clear_and_watch_in_hover(tmp_path):
         r = run_aftc("fault", "inject", "--motor", "1", "--type", "off", "--via", "inject-failure", "--connect", api(s))
         one_error_line(r, 1, "aftc fault: fault not injected: motor 1 off now: DENIED: ")
         assert "SYS_FAILURE_EN = 0" in r.stderr.splitlines()[-1]
+
+
+def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarray, list[str]]:
+    """(vehicle time s, altitude m) of LOCAL_POSITION_NED up to vehicle time until_s, and the
+    STATUSTEXTs seen meanwhile; bounded by wall_timeout_s; heartbeats sent."""
+    rows, texts = [], []
+    deadline = time.monotonic() + wall_timeout_s
+    beat = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
+            s.heartbeat()
+            beat = time.monotonic()
+        m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+        assert m is not None, "the vehicle stopped reporting"
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+            continue
+        rows.append((m.time_boot_ms * 1e-3, -m.z))
+        if rows[-1][0] >= until_s:
+            return np.array(rows), texts
+    raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+
+
+def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
+    """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
+    2 m hover: the autopilot is not told; its observer takes the weight. Measured: the altitude
+    dips 21 mm about 0.25 s after the pick-up and climbs back (1.981 m 1 s after, 1.988 m 10 s
+    after), tilts < 0.04 rad while its rotors take the shifted CoM."""
+    with sitl(tmp_path, sim_args=("--plant", "6dof")) as s:
+        s.heartbeat()
+        assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
+        m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
+        assert m is not None
+        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 3.0
+        r = run_aftc("fault", "payload", "--mass", "1", "--offset", "0.1,0.05,-0.1", "--at", t_pick,
+                     "--connect", api_out(s))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == f"payload 1 kg at 0.1,0.05,-0.1 m at t={t_pick:g} s: sent: ACCEPTED"
+        alt, texts = altitudes(s, t_pick + 10.0)
+        r = run_aftc("fault", "payload", "--mass", "0.5", "--connect", api_out(s))
+        one_error_line(r, 1, "payload 0.5 kg at 0,0,0 m now refused: DENIED: AFTC_PAYLOAD: already carrying a payload of 1 kg")
+    assert f"Plant: payload 1 kg picked up at (0.1, 0.05, -0.1) m FLU at {t_pick:.3f} s" in texts, texts
+    before = alt[(alt[:, 0] > t_pick - 2) & (alt[:, 0] < t_pick), 1]
+    after = alt[alt[:, 0] >= t_pick]
+    low = after[np.argmin(after[:, 1])]
+    late = after[after[:, 0] >= t_pick + 9.0, 1]
+    print(f"payload: altitude {before.mean():.4f} m before, lowest {low[1]:.4f} m at +{low[0] - t_pick:.2f} s, "
+          f"{late.mean():.4f} m 9-10 s after")
+    assert abs(before.mean() - 2.0) < 0.005
+    assert 0.01 < 2.0 - low[1] < 0.05 and low[0] - t_pick < 1.0           # it dips, within a second
+    assert late.min() > low[1] + 0.005 and abs(late.mean() - 2.0) < 0.015   # and climbs back
+
+
+def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[list, list[str]]:
+    """(vehicle time s, flags, pos_horiz_accuracy) of ESTIMATOR_STATUS up to vehicle time until_s
+    (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs; bounded; heartbeats sent."""
+    rows, texts, t = [], [], None
+    deadline = time.monotonic() + wall_timeout_s
+    beat = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
+            s.heartbeat()
+            beat = time.monotonic()
+        m = s.recv(["ESTIMATOR_STATUS", "LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+        assert m is not None, "the vehicle stopped reporting"
+        kind = m.get_type()
+        if kind == "STATUSTEXT":
+            texts.append(m.text)
+        elif kind == "LOCAL_POSITION_NED":
+            t = m.time_boot_ms * 1e-3
+            if t >= until_s:
+                return rows, texts
+        elif t is not None:
+            rows.append((t, m.flags, m.pos_horiz_accuracy))
+    raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+
+
+def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path):
+    """On realistic sensors (6-DOF), `aftc fault gps --off` in a 2 m hover: the plant stops
+    sending HIL_GPS, the EKF's horizontal accuracy grows and after its 5 s aiding timeout
+    (EKF_NOAID_TOUT) ESTIMATOR_STATUS drops EST_POS_HORIZ_ABS; `--on` brings it back."""
+    horiz_abs = aftc.ESTIMATOR_POS_HORIZ_ABS
+    with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "realistic", "--world-seed", "5")) as s:
+        s.heartbeat()
+        deadline = time.monotonic() + 120.0
+        while s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) != aftc.MAV_RESULT_ACCEPTED:
+            assert time.monotonic() < deadline, "the estimator did not converge"
+            time.sleep(0.2)
+        m = s.recv("LOCAL_POSITION_NED", timeout=60, cond=lambda m: m.z < -1.9)
+        assert m is not None
+        before, _ = estimator_until(s, m.time_boot_ms * 1e-3 + 2.0)
+        r = run_aftc("fault", "gps", "--off", "--connect", api_out(s))
+        assert r.returncode == 0 and r.stdout.strip() == "GPS off: sent: ACCEPTED", r.stderr
+        t_off = before[-1][0]
+        during, texts = estimator_until(s, t_off + 12.0)
+        r = run_aftc("fault", "gps", "--on", "--connect", api_out(s))
+        assert r.returncode == 0 and r.stdout.strip() == "GPS on: sent: ACCEPTED", r.stderr
+        t_on = during[-1][0]
+        after, texts_after = estimator_until(s, t_on + 5.0)
+        last = s.recv("LOCAL_POSITION_NED", timeout=5.0)
+    t_off = plant_time(texts, "Plant: GPS off (no fixes delivered) at ")
+    t_on = plant_time(texts_after, "Plant: GPS back at ")
+    assert all(f & horiz_abs for _, f, _ in before)
+    acc0 = max(a for _, _, a in before)
+    lost = [t for t, f, _ in during if not f & horiz_abs]
+    acc_max = max(a for _, _, a in during)
+    back = [t for t, f, _ in after if f & horiz_abs and t > t_on]
+    assert lost and back, (during, after)
+    print(f"GPS outage ({t_off:.3f} s to {t_on:.3f} s): accuracy {acc0:.2f} m before, {acc_max:.2f} m at most; "
+          f"EST_POS_HORIZ_ABS lost {lost[0] - t_off:.2f} s after the plant's off, back {back[0] - t_on:.2f} s "
+          f"after its on; accuracy {after[-1][2]:.2f} m {after[-1][0] - t_on:.1f} s after; altitude {-last.z:.2f} m")
+    assert acc0 < 1.0 and acc_max > 2 * acc0
+    assert 4.5 < lost[0] - t_off < 5.0 + 0.6    # 5 s aiding timeout from the last fix fused (<= 0.2 s before)
+    assert back[0] - t_on < 0.6 + 0.4 and after[-1][2] < 1.5   # the next fix (0.2 s + 0.12 s late), 2 Hz
+    assert -last.z > 1.0                                     # still flying
+
+
+def plant_time(texts: list[str], prefix: str) -> float:
+    """The simulated time of the plant's STATUSTEXT `prefix T s`."""
+    found = [float(x[len(prefix):].removesuffix(" s")) for x in texts if x.startswith(prefix)]
+    assert len(found) == 1, (prefix, texts)
+    return found[0]
