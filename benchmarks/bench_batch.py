@@ -5,6 +5,13 @@ flying the helix, each vehicle with its own loss of one motor (motor 1-4, 10-60 
 500 Hz control, RK4 at 1 kHz, logged at LOG_HZ. Throughput is vehicles x periods / wall
 time of simulate_batch (best of 3, kernels compiled beforehand); the figure plots it.
 
+Then the same herd at N = 1000 in the command lines' default world (6-DOF rigid body,
+realistic sensors, the autopilot's EKF; issue 13's target: >= 500 000 vehicle-steps/s):
+20 s flights, each first settling on the ground until its estimator has converged (~5 s,
+simulated with sensors and estimator but no controller). Its throughput counts the flight's
+periods only over the whole wall time, settling included (conservative); the settling's
+periods are reported beside it.
+
 Run: make bench  (or .venv/bin/python benchmarks/bench_batch.py [--sizes 1,10,...] [--plot PNG])
 """
 from __future__ import annotations
@@ -24,23 +31,24 @@ PERIODS = 2_000_000          # vehicle-periods per measurement, at least 1 s of 
 LOG_HZ = (50.0, 250.0)       # a campaign's log rate and the offline runner's default
 
 
-def _configs(n: int, duration: float, log_hz: float):
+def _configs(n: int, duration: float, log_hz: float, sensed: bool = False):
     from sim_bridge.plant.faults import MotorFault
+    from sim_bridge.plant.world import DEFAULT, PAPER
     from sim_bridge.runners.offline import SimConfig
-    return [SimConfig(trajectory="helix", duration_s=duration, log_hz=log_hz,
+    return [SimConfig(trajectory="helix", duration_s=duration, log_hz=log_hz, world=DEFAULT if sensed else PAPER,
                       faults=(MotorFault(1 + i % 4, 0.1 + 0.5 * (i % 6) / 5, 1.0),)) for i in range(n)]
 
 
-def one(n: int, log_hz: float, threads: int | None) -> dict:
+def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dict:
     """Measure size n in this process (the child's side)."""
     import numba
     from sim_bridge.runners.batch import simulate_batch
     if threads:
         numba.set_num_threads(threads)
-    simulate_batch(_configs(2, 0.1, log_hz))                     # load the compiled kernels
+    simulate_batch(_configs(2, 0.1, log_hz, sensed))             # load the compiled kernels
     base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    duration = min(100.0, max(1.0, round(PERIODS / n / 500.0, 1)))
-    cfgs = _configs(n, duration, log_hz)
+    duration = min(100.0, max(20.0 if sensed else 1.0, round(PERIODS / n / 500.0, 1)))
+    cfgs = _configs(n, duration, log_hz, sensed)
     steps = n * int(round(duration * 500))
     best = float("inf")
     cpu = 0.0
@@ -52,18 +60,22 @@ def one(n: int, log_hz: float, threads: int | None) -> dict:
             best, cpu = wall, time.process_time() - c0
         failed = [str(r.config.faults[0]) for r in recs if not r.completed]
         assert not failed, f"benchmark flights failed: {failed[:5]}"
+        settle_steps = sum(int(round(float(r.t_takeoff[0]) * 500)) for r in recs)
         del recs
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"n": n, "log_hz": log_hz, "threads": numba.get_num_threads(), "duration_s": duration,
             "vehicle_steps_per_s": steps / best, "us_per_vehicle_step": best / steps * 1e6,
             "cpu_per_wall": cpu / best, "peak_rss_mib": peak_kib / 1024,
-            "peak_over_base_mib": (peak_kib - base_kib) / 1024}
+            "peak_over_base_mib": (peak_kib - base_kib) / 1024, "sensed": sensed,
+            "settling_steps_per_vehicle": settle_steps / n}
 
 
-def measure(n: int, log_hz: float, threads: int | None = None) -> dict:
+def measure(n: int, log_hz: float, threads: int | None = None, sensed: bool = False) -> dict:
     cmd = [sys.executable, __file__, "--child", str(n), "--log-hz", str(log_hz)]
     if threads:
         cmd += ["--threads", str(threads)]
+    if sensed:
+        cmd += ["--sensed"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     if out.returncode:
         raise SystemExit(f"size {n} failed:\n{out.stderr[-2000:]}")
@@ -95,9 +107,14 @@ def main(argv=None) -> int:
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--log-hz", type=float, default=LOG_HZ[0], help=argparse.SUPPRESS)
     ap.add_argument("--threads", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--sensed", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--sensed-only", action="store_true", help="only the default world's N = 1000 figure")
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(one(args.child, args.log_hz, args.threads)))
+        print(json.dumps(one(args.child, args.log_hz, args.threads, args.sensed)))
+        return 0
+    if args.sensed_only:
+        _sensed_row()
         return 0
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -115,9 +132,19 @@ def main(argv=None) -> int:
     r = rows[-1]
     print(f"N =   1000, log {LOG_HZ[0]:5.0f} Hz, 1 thread: {r['vehicle_steps_per_s'] / 1e6:6.3f} M vehicle-steps/s "
           f"({r['us_per_vehicle_step']:.2f} us each)")
+    _sensed_row()
     plot(rows, Path(args.plot))
     print(f"figure: {args.plot}")
     return 0
+
+
+def _sensed_row() -> None:
+    r = measure(1000, LOG_HZ[0], sensed=True)
+    print(f"N =   1000, log {LOG_HZ[0]:5.0f} Hz, 6-DOF + sensors + EKF, {r['threads']} threads: "
+          f"{r['vehicle_steps_per_s'] / 1e6:6.3f} M flight vehicle-steps/s over the whole wall time "
+          f"({r['us_per_vehicle_step']:.2f} us each; {r['duration_s']:g} s flights after "
+          f"{r['settling_steps_per_vehicle'] / 500:.2f} s of settling on average, cpu/wall {r['cpu_per_wall']:.2f}), "
+          f"peak RSS {r['peak_rss_mib']:.0f} MiB", flush=True)
 
 
 if __name__ == "__main__":

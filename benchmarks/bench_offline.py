@@ -24,6 +24,7 @@ from firmware_py.core.smc import smc_controls
 from firmware_py.core.state import NX, X_Z
 from sim_bridge.plant import dynamics
 from sim_bridge.plant.faults import MotorFault
+from sim_bridge.plant.world import PAPER, from_flags
 from sim_bridge.runners.offline import SimConfig, simulate
 
 REPEAT = 5
@@ -87,12 +88,25 @@ def main() -> None:
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
     simulate(SimConfig(duration_s=1.0))                      # compile / load the kernels
-    for label, faults in (("helix 100 s, fault-free (1 vehicle)", ()),
-                          ("helix 100 s, 1:0.55@40 + fault-free twin (2 vehicles)", (MotorFault(1, 0.55, 40.0),))):
-        cfg = SimConfig(trajectory="helix", duration_s=100.0, faults=faults)
+    real = from_flags(["--turbulence", "moderate"])          # 6-DOF, realistic sensors + EKF, gusts
+    simulate(SimConfig(duration_s=1.0, world=real))
+    twin = (MotorFault(1, 0.55, 40.0),)
+    speed = {}
+    for label, faults, world in (("helix 100 s, fault-free (1 vehicle), paper's world", (), PAPER),
+                                 ("helix 100 s, 1:0.55@40 + fault-free twin (2 vehicles), paper's world", twin, PAPER),
+                                 ("helix 100 s, fault-free (1 vehicle), 6-DOF + sensors + EKF + moderate turbulence",
+                                  (), real),
+                                 ("helix 100 s, 1:0.55@40 + twin, 6-DOF + sensors + EKF + moderate turbulence",
+                                  twin, real)):
+        cfg = SimConfig(trajectory="helix", duration_s=100.0, faults=faults, world=world)
         best, med = best_of(lambda: simulate(cfg))
+        speed[(bool(faults), world is real)] = 100 / best
         print(f"{label}: best {best:.3f} s, median {med:.3f} s -> {100 / best:.0f}x real time (best), "
-              f"{100 / med:.0f}x (median); {best / 50000 * 1e6:.1f} us per 2 ms control period")
+              f"{100 / med:.0f}x (median); {best / 50000 * 1e6:.1f} us per 2 ms control period "
+              f"(the real world's: settling on the ground included)")
+    for twin_too in (False, True):
+        print(f"real world / paper's world, {'2 vehicles' if twin_too else '1 vehicle'}: "
+              f"{speed[(twin_too, True)] / speed[(twin_too, False)]:.0%} of the speed")
     n = 100_000
     X = np.zeros((1, NX))
     X[0, X_Z] = 5

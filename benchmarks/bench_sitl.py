@@ -64,34 +64,43 @@ def _busy(log: str) -> float:
     return float(m.group(1)) if m else float("nan")
 
 
-def lockstep_helix(tmp: Path) -> dict:
+def lockstep_helix(tmp: Path, world: tuple[str, ...] = ()) -> dict:
+    """The paper's helix mission in lockstep, in the paper's world or (world flags) another:
+    in a world with sensors the vehicle arms once its estimator has converged on the ground
+    (its plant clock running), and the flight is timed from the arming."""
     items = helix_mission()
     received = {"n": 0}
-    with sitl(tmp, sim_args=("--start", "20,10,0,0", "--fault", "1:0.55@40")) as s:
+    with sitl(tmp, sim_args=("--start", "20,10,0,0", "--fault", "1:0.55@40", *world)) as s:
         s.heartbeat()
         assert s.upload(items) == aftc.MAV_MISSION_ACCEPTED
         assert s.command(aftc.MAV_CMD_MISSION_START) == 0
+        deadline = time.monotonic() + 120
+        while s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:      # the estimator settling
+            assert time.monotonic() < deadline, "never armed"
+            s.heartbeat()
+            time.sleep(0.2)
         t_arm = time.monotonic()
-        assert s.command(aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-        t_sim, deadline = 0.0, time.monotonic() + 300
-        while t_sim < 100.0 and time.monotonic() < deadline:
+        t_sim, t_sim0, deadline = 0.0, None, time.monotonic() + 300
+        while (t_sim0 is None or t_sim < t_sim0 + 100.0) and time.monotonic() < deadline:
             m = s.conn.recv_match(blocking=True, timeout=1.0)
             if m is None:
                 continue
             received["n"] += 1
             if m.get_type() == "AFTC_FAULT_STATUS":
                 t_sim = m.time_usec * 1e-6
+                t_sim0 = t_sim if t_sim0 is None else t_sim0
         wall = time.monotonic() - t_arm
-    periods = t_sim * 500
+    flown = t_sim - (t_sim0 or 0.0)
+    periods = t_sim * 500                       # the busy counters cover the settling too
     ap, sim = s.logs["autopilot"][1], s.logs["sim"][1]
-    return {"sim_s": t_sim, "wall_s": wall, "real_time_factor": t_sim / wall,
-            "gcs_messages_per_sim_s": received["n"] / t_sim,
+    return {"world": " ".join(world) or "paper", "sim_s": flown, "armed_at_plant_s": t_sim0, "wall_s": wall,
+            "real_time_factor": flown / wall, "gcs_messages_per_sim_s": received["n"] / flown,
             "cpu_autopilot_s": _cpu(ap), "cpu_plant_s": _cpu(sim),
             # time each process spends answering the other, per control period (the rest of
             # a period is the round trip and the other side's work)
             "autopilot_busy_us_per_period": 1e6 * _busy(ap) / periods,
             "plant_busy_us_per_period": 1e6 * _busy(sim) / periods,
-            "wall_us_per_period": 1e6 * wall / periods}
+            "wall_us_per_period": 1e6 * wall / (flown * 500)}
 
 
 def per_period_costs(n: int = 20000) -> dict:
@@ -279,6 +288,11 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out["lockstep_helix_100s"] = lockstep_helix(Path(tmp) / "lockstep")
         print("lockstep:", json.dumps(out["lockstep_helix_100s"]))
+        out["lockstep_helix_100s_sensors"] = lockstep_helix(Path(tmp) / "lockstep_sensors",
+                                                            ("--plant", "6dof", "--sensors", "realistic"))
+        print("lockstep, 6-DOF + realistic sensors:", json.dumps(out["lockstep_helix_100s_sensors"]))
+        ratio = out["lockstep_helix_100s_sensors"]["real_time_factor"] / out["lockstep_helix_100s"]["real_time_factor"]
+        print(f"realistic sensors / exact state: {ratio:.0%} of the lockstep speed")
         out["per_period"] = per_period_costs()
         out["per_period"]["udp_round_trip_us"] = udp_round_trip()
         print("per period:", json.dumps(out["per_period"]))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from firmware_py.core.estimator import Estimator
+from firmware_py.core.estimator import Estimator, reason_text
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import X_PSI
 from firmware_py.frames import wrap_pi
@@ -29,25 +29,26 @@ class StateEstimation:
         self.ekf = Estimator(config)
         self._gps: list[tuple] = []
         self.x: np.ndarray | None = None
+        self._why: int | None = None              # ekf_converged after the last step
 
     def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
         """A fix that has just arrived (HIL_GPS), fused with the next IMU sample."""
-        self._gps.append((pos_enu, vel_enu, eph_m, epv_m))
+        self._gps.append((pos_enu, vel_enu, eph_m if math.isfinite(eph_m) else 1.0,
+                          epv_m if math.isfinite(epv_m) else 1.0, 0.0))
 
     def step(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray | None:
-        """One IMU sample at t (s): the state estimate (NX), or None before alignment."""
-        ekf = self.ekf
-        ekf.predict(t, gyro, accel)
-        if fields & FIELDS_MAG == FIELDS_MAG:
-            ekf.fuse_mag(t, mag)
-        if fields & FIELDS_PRESSURE_ALT:
-            ekf.fuse_baro(t, pressure_alt_m)
-        for pos, vel, eph, epv in self._gps:
-            ekf.fuse_gps(t, pos, vel, eph if math.isfinite(eph) else 1.0, epv if math.isfinite(epv) else 1.0)
-        self._gps.clear()
+        """One IMU sample at t (s): the state estimate (NX), or None before alignment. One
+        compiled call (Estimator.step) unless more than one GPS fix came in the period."""
+        ekf, fixes = self.ekf, self._gps
+        self._gps = []
+        ekf.step(t, gyro, accel, mag if fields & FIELDS_MAG == FIELDS_MAG else None,
+                 pressure_alt_m if fields & FIELDS_PRESSURE_ALT else None, fixes[0] if fixes else None)
+        for fix in fixes[1:]:
+            ekf.fuse_gps(t, *fix)
+        self._why = ekf.why if len(fixes) <= 1 else None
         if not ekf.aligned:
             return None
-        x = ekf.x()
+        x = ekf.last_x if self._why is not None else ekf.x()
         if self.x is not None:                    # yaw continued from the last estimate
             x[X_PSI] = self.x[X_PSI] + wrap_pi(x[X_PSI] - self.x[X_PSI])
         self.x = x
@@ -57,6 +58,8 @@ class StateEstimation:
         """(True, '') when the estimate is fit to fly on, else (False, why): the pre-arm check."""
         if not self.ekf.aligned:
             return False, "estimator not aligned (no magnetometer sample yet)"
+        if self._why is not None:                 # as the last step left it
+            return self._why == 0, reason_text(self._why)
         return self.ekf.converged()
 
     @property

@@ -8,8 +8,10 @@
 Helper modules (sitl.py, mavlink_link.py, ...) sit beside this file, which puts their
 folder on sys.path for every test.
 """
+import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -28,10 +30,15 @@ _ROOT = Path(__file__).resolve().parents[1]
 # (Running the estimator and batch tests last of the unit tests, to give it time for both,
 # measured worse: 531 s.)
 _WARM_UP = """
+import sys
+from pathlib import Path
+import numpy as np
+from firmware_py.core.estimator import Estimator
+Estimator().step(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, (np.zeros(3), np.zeros(3), 1.0, 1.0, 0.0))
+Path(sys.argv[1]).write_text("estimator")
 from sim_bridge.runners.batch import simulate_batch
 from sim_bridge.runners.offline import SimConfig
 simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
-import numpy as np
 from firmware_py.core.estimator import NGPS, NIMU, NNEW, EkfState, ekf_batch_step
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import NX
@@ -39,6 +46,11 @@ ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np
                np.zeros((1, NGPS)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, NNEW), dtype=np.bool_),
                np.zeros((1, NX)))
 """
+# The autopilot's one-call estimator (Estimator.step, ~1 min cold) goes first: a process on
+# realistic sensors compiles it when its first HIL_SENSOR comes, longer than a test waits
+# for state, so those tests wait for the warm-up's marker first (sitl.estimator_compiled,
+# which finds it through AFTC_WARM_UP = "marker:pid").
+_MARKER = Path(tempfile.gettempdir()) / f"aftc-warm-up-{os.getpid()}"
 
 
 def pytest_collection_modifyitems(config, items):
@@ -50,9 +62,12 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session", autouse=True)
 def _compile_the_slowest_kernels_on_the_other_core():
-    proc = subprocess.Popen([sys.executable, "-c", _WARM_UP], cwd=_ROOT,
+    _MARKER.unlink(missing_ok=True)
+    proc = subprocess.Popen([sys.executable, "-c", _WARM_UP, str(_MARKER)], cwd=_ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.environ["AFTC_WARM_UP"] = f"{_MARKER}:{proc.pid}"
     yield
+    _MARKER.unlink(missing_ok=True)
     if proc.poll() is None:
         proc.kill()
     proc.wait(timeout=30)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import socket
 import subprocess
 import time
@@ -20,6 +21,29 @@ from gcs_scripts.sitl import processes
 from gcs_scripts.sitl.processes import start_vehicle, stop_process as stop  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parents[1]
+# The plant's world for the tests that do not choose one: the paper's (exact state, no
+# settling on the ground), whose figures the tests know; the command lines' default (6-DOF,
+# realistic sensors) is flown by the tests that say so.
+PAPER_WORLD = ("--plant", "paper")
+
+
+def estimator_compiled(timeout: float = 600.0) -> None:
+    """Wait (bounded) until the session's warm-up process (conftest.py) has compiled the
+    autopilot's estimator, or has ended: a process on realistic sensors then loads it."""
+    marker, _, pid = os.environ.get("AFTC_WARM_UP", "").rpartition(":")
+    deadline = time.monotonic() + timeout
+    while marker and time.monotonic() < deadline and not Path(marker).exists():
+        try:
+            os.kill(int(pid), 0)
+        except (OSError, ValueError):
+            return                                    # the warm-up has ended
+        time.sleep(0.2)
+
+
+def in_world(args) -> tuple[str, ...]:
+    """aftc-sim's (or aftc sitl's) arguments, in the paper's world unless they name a plant."""
+    args = tuple(args)
+    return args if "--plant" in args else PAPER_WORLD + args
 
 
 def free_ports(n: int) -> list[int]:
@@ -161,7 +185,7 @@ def start_autopilot(data_dir: Path, ports: dict, instance: int, lockstep: bool, 
 
 def start_sim(ports: dict, instance: int, lockstep: bool, speedup: float,
               extra: tuple[str, ...] = ()) -> subprocess.Popen:
-    return processes.start_sim(instance, ports, lockstep=lockstep, speedup=speedup, args=extra, cwd=ROOT)
+    return processes.start_sim(instance, ports, lockstep=lockstep, speedup=speedup, args=in_world(extra), cwd=ROOT)
 
 
 @contextlib.contextmanager
@@ -169,10 +193,12 @@ def sitl(tmp_path: Path, *, instance: int = 0, lockstep: bool = True, speedup: f
          sim_args: tuple[str, ...] = (), ap_args: tuple[str, ...] = (), key: str | None = None,
          with_sim: bool = True):
     p = dict(zip(("gcs", "gcs_bind", "api", "api_bind", "hil"), free_ports(5)))
+    if "realistic" in in_world(sim_args):
+        estimator_compiled()
     data_dir = tmp_path / f"ap{instance}"
     conn = connect(f"udpin:127.0.0.1:{p['gcs']}", key=key)
     v = start_vehicle(instance, data_dir=data_dir, lockstep=lockstep, speedup=speedup, port_map=p,
-                      autopilot_args=ap_args, sim_args=sim_args, with_sim=with_sim, cwd=ROOT)
+                      autopilot_args=ap_args, sim_args=in_world(sim_args), with_sim=with_sim, cwd=ROOT)
     ap, sim = v.autopilot, v.sim
     s = Sitl(ap, sim, conn, 1 + instance, p, data_dir, clock=(lockstep, speedup), instance=instance)
     try:

@@ -25,7 +25,7 @@ from firmware_py.core.estimator_state import (
     DEAD_RECKONING_S, DID_POS, DID_RESET, DID_VEL, E_BA, E_BARO, E_BG, E_P, E_PZ, E_TH, E_THZ, E_V,
     EC_ABIAS_INIT, EC_ACC_B_NOISE, EC_ACC_MAX, EC_ACC_NOISE, EC_BARO_B_NOISE, EC_BARO_DELAY,
     EC_BARO_GATE, EC_BARO_NOISE, EC_CONV_ATT, EC_CONV_GPS_T, EC_CONV_POS, EC_CONV_RATIO,
-    EC_CONV_VEL, EC_CONV_YAW, EC_DT_MAX, EC_GBIAS_INIT, EC_GPS_DELAY, EC_GPS_P_GATE,
+    EC_CONV_VEL, EC_CONV_YAW, EC_DT_MAX, EC_GBIAS_INIT, EC_GPS_DELAY, EC_GPS_HGT, EC_GPS_P_GATE,
     EC_GPS_P_NOISE, EC_GPS_V_GATE, EC_GPS_V_NOISE, EC_GYR_B_NOISE, EC_GYR_MAX, EC_GYR_NOISE,
     EC_HDG_GATE, EC_HEAD_NOISE, EC_INIT_ATT, EC_INIT_POS, EC_INIT_VEL, EC_MAG_DECL, EC_MAG_DELAY,
     EC_NOAID_TOUT, EST_ACCEL_ERROR, EST_ATTITUDE, EST_CONST_POS_MODE, EST_GPS_GLITCH,
@@ -667,20 +667,23 @@ def gps_reset(i, es, ecp, t, meas, scr):
     dx = scr[3]
     for j in range(NE):
         dx[j] = 0.0
+    baro_ref = ecp[EC_GPS_HGT] == 0.0           # the height stays the barometer's
     for j in range(3):
+        dz = 0.0 if j == 2 and baro_ref else meas[0, 3 + j]
         dx[E_V + j] = meas[0, j]
-        dx[E_P + j] = meas[0, 3 + j]
+        dx[E_P + j] = dz
         nom[i, N_V + j] += meas[0, j]
-        nom[i, N_P + j] += meas[0, 3 + j]
+        nom[i, N_P + j] += dz
     hist_correct(i, es, ecp, dx)
-    for k in range(6):
+    for k in range(6 - int(baro_ref)):
         e = E_V + k if k < 3 else E_P + k - 3
         for m in range(NE):
             P[e, m] = 0.0
             P[m, e] = 0.0
         P[e, e] = meas[1, k]
     st[i, S_POS_INIT] = 1.0
-    st[i, S_BARO_INIT] = 0.0                   # the next baro sample re-anchors its offset to the new z
+    if not baro_ref:
+        st[i, S_BARO_INIT] = 0.0               # the next baro sample re-anchors its offset to the new z
     st[i, S_GPS_RESETS] += 1.0
     set_fault(st, i, F_GPS_RESET, True)
     gps_fused_at(st, i, t)
@@ -744,8 +747,9 @@ def ekf_fuse_gps(i, es, ecp, t, pos, vel, eph, epv, sacc, scr):
         return gps_reset(i, es, ecp, t, meas, scr)
     for j in range(NE):
         dx[j] = 0.0
+    pos_z = pos_v and ecp[EC_GPS_HGT] != 0.0    # GPS height fused only if it is the reference
     for k in range(6):
-        if (vel_h, vel_h, vel_v, pos_h, pos_h, pos_v)[k]:
+        if (vel_h, vel_h, vel_v, pos_h, pos_h, pos_z)[k]:
             unit_row(h, E_V + k if k < 3 else E_P + k - 3, delta, R, aw)
             kalman_update(es[ES_P][i], dx, h, meas[0, k], meas[1, k], pht)
     inject(i, es, ecp, dx)
@@ -930,16 +934,16 @@ NEW_GPS, NEW_BARO, NEW_MAG, NNEW = 0, 1, 2, 3                            # which
 
 @kernel
 def ekf_vehicle_step(i, es, ecp, t, imu, gps, baro, mag, new, scr):
-    """One IMU period of vehicle i at time t: the IMU row, then whichever of GPS, baro and
-    magnetometer came in (new[NEW_*]), in that order."""
+    """One IMU period of vehicle i at time t: the IMU row, then whichever of magnetometer,
+    baro and GPS came in (new[NEW_*]), in that order (the autopilot's, estimation.py)."""
     ekf_predict(i, es, ecp, t, imu[IMU_GYRO:IMU_GYRO + 3], imu[IMU_ACCEL:IMU_ACCEL + 3], scr)
+    if new[NEW_MAG]:
+        ekf_fuse_mag(i, es, ecp, t, mag, scr)
+    if new[NEW_BARO]:
+        ekf_fuse_baro(i, es, ecp, t, baro, scr)
     if new[NEW_GPS]:
         ekf_fuse_gps(i, es, ecp, t, gps[GPS_POS:GPS_POS + 3], gps[GPS_VEL:GPS_VEL + 3], gps[GPS_EPH],
                      gps[GPS_EPV], gps[GPS_SACC], scr)
-    if new[NEW_BARO]:
-        ekf_fuse_baro(i, es, ecp, t, baro, scr)
-    if new[NEW_MAG]:
-        ekf_fuse_mag(i, es, ecp, t, mag, scr)
 
 
 @vehicle_loop
@@ -950,6 +954,16 @@ def ekf_batch_step(es, ECP, t, IMU, GPS, BARO, MAG, NEW, X_out):
     for i in range(IMU.shape[0]):
         ekf_vehicle_step(i, es, ECP[i], t, IMU[i], GPS[i], BARO[i], MAG[i], NEW[i], scr)
         ekf_output(i, es, X_out[i])
+
+
+@vehicle_loop
+def _step(es, ecp, t, imu, gps, baro, mag, new, scr, x, status):
+    """One IMU period of the one vehicle (ekf_vehicle_step) and its outputs in one call from
+    Python: x <- the estimate, status <- ESTIMATOR_STATUS's fields; returns ekf_converged."""
+    ekf_vehicle_step(0, es, ecp, t, imu, gps, baro, mag, new, scr)
+    ekf_output(0, es, x)
+    ekf_status(0, es, ecp, status)
+    return ekf_converged(0, es, ecp)
 
 
 @vehicle_loop
@@ -1004,6 +1018,33 @@ class Estimator:
         self._scr = ekf_scratch()
         self._x = np.empty(NX)
         self._status = np.empty(NST)
+        self._imu, self._gps, self._mag = np.zeros(NIMU), np.zeros(NGPS), np.zeros(3)
+        self._new = np.zeros(NNEW, dtype=np.bool_)
+        self.why = -1                           # ekf_converged after the last step (-1: none yet)
+
+    def step(self, t: float, gyro, accel, mag=None, baro_alt: float | None = None, gps=None) -> int:
+        """One IMU period in one compiled call: predict, then the magnetometer sample, the
+        barometer altitude and the GPS fix (pos, vel, eph, epv, sacc) given, in that order.
+        Returns ekf_converged's bits (0: fit to fly); `x()`'s estimate is then `last_x`."""
+        imu, g, m, new = self._imu, self._gps, self._mag, self._new
+        imu[IMU_GYRO:IMU_GYRO + 3] = gyro
+        imu[IMU_ACCEL:IMU_ACCEL + 3] = accel
+        new[NEW_MAG] = mag is not None
+        if mag is not None:
+            m[:] = mag
+        new[NEW_BARO] = baro_alt is not None
+        new[NEW_GPS] = gps is not None
+        if gps is not None:
+            g[GPS_POS:GPS_POS + 3], g[GPS_VEL:GPS_VEL + 3] = gps[0], gps[1]
+            g[GPS_EPH], g[GPS_EPV], g[GPS_SACC] = gps[2], gps[3], gps[4]
+        self.why = int(_step(self._es, self.ecp, float(t), imu, g, 0.0 if baro_alt is None else float(baro_alt),
+                             m, new, self._scr, self._x, self._status))
+        return self.why
+
+    @property
+    def last_x(self) -> np.ndarray:
+        """The estimate after the last `step` (a copy)."""
+        return self._x.copy()
 
     def predict(self, t: float, gyro, accel) -> int:
         return int(_predict(self._es, self.ecp, float(t), _vec(gyro, 3), _vec(accel, 3), self._scr))

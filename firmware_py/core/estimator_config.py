@@ -59,6 +59,8 @@ class EstimatorConfig:
     gyr_max: float = 35.0               # rad/s, a larger gyro sample is absurd (2000 °/s)
     acc_max: float = 160.0              # m/s², a larger specific force is absurd (16 g)
     dt_max: float = 0.05                # s, the longest IMU step integrated (longer: clamped)
+    gps_hgt: float = 0.0                # 1: GPS height fused; 0: the barometer is the height reference
+                                        #   (EKF2_HGT_REF baro): z starts at 0 and GPS gives vertical speed only
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -94,6 +96,7 @@ class EstimatorConfig:
         v[es.EC_MAG_DELAY] = self.mag_delay_s
         v[es.EC_MAG_DECL] = self.mag_decl
         v[es.EC_NOAID_TOUT] = self.noaid_tout_s
+        v[es.EC_GPS_HGT] = self.gps_hgt
         v[es.EC_INIT_ATT] = self.init_att
         v[es.EC_INIT_VEL] = self.init_vel
         v[es.EC_INIT_POS] = self.init_pos

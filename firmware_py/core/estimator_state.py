@@ -113,8 +113,8 @@ EST_ACCEL_ERROR = 2048
  EC_HEAD_NOISE, EC_HDG_GATE, EC_MAG_DELAY, EC_MAG_DECL,
  EC_NOAID_TOUT, EC_INIT_ATT, EC_INIT_VEL, EC_INIT_POS, EC_GBIAS_INIT, EC_ABIAS_INIT,
  EC_CONV_ATT, EC_CONV_YAW, EC_CONV_VEL, EC_CONV_POS, EC_CONV_GPS_T, EC_CONV_RATIO,
- EC_GYR_MAX, EC_ACC_MAX, EC_DT_MAX) = range(32)
-NEC = 32
+ EC_GYR_MAX, EC_ACC_MAX, EC_DT_MAX, EC_GPS_HGT) = range(33)
+NEC = 33
 
 # What a fusion call returns: bits of what it did (>= 0), or why it ignored the sample (< 0).
 DID_POS = 1                # GPS position (or the baro altitude, the heading) fused

@@ -146,7 +146,7 @@ def estimator_config_from(values: Mapping[str, Value]) -> EstimatorConfig:
         gps_p_gate=v["EKF_GPS_P_GATE"], gps_v_gate=v["EKF_GPS_V_GATE"],
         baro_noise=v["EKF_BARO_NOISE"], baro_gate=v["EKF_BARO_GATE"], baro_delay_s=v["EKF_BARO_DELAY"],
         head_noise=v["EKF_HEAD_NOISE"], hdg_gate=v["EKF_HDG_GATE"], mag_delay_s=v["EKF_MAG_DELAY"],
-        mag_decl=v["EKF_MAG_DECL"], noaid_tout_s=v["EKF_NOAID_TOUT"],
+        mag_decl=v["EKF_MAG_DECL"], noaid_tout_s=v["EKF_NOAID_TOUT"], gps_hgt=float(v["EKF_GPS_HGT"]),
         init_att=v["EKF_INIT_ATT"], init_vel=v["EKF_INIT_VEL"], init_pos=v["EKF_INIT_POS"],
         gbias_init=v["EKF_GBIAS_INIT"], abias_init=v["EKF_ABIAS_INIT"],
         conv_att=v["EKF_CONV_ATT"], conv_yaw=v["EKF_CONV_YAW"], conv_vel=v["EKF_CONV_VEL"],

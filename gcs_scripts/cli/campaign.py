@@ -2,7 +2,9 @@
 Dask cluster, appending one JSON line per flight to DIR/results.jsonl; then DIR/summary.md
 and figures. Run it again with the same options to resume an interrupted campaign.
 
-    aftc campaign --out out/campaign                     # the paper's scenario, 960 flights
+    aftc campaign --out out/campaign                     # the paper's scenario, 960 flights, 6-DOF + sensors
+    aftc campaign --plant paper --out out/paper          # the same in the paper's world (exact state)
+    aftc campaign --uncertainty realistic --turbulence moderate --world-seeds 0:9 --out out/real
     aftc campaign --motors 1 --losses 0:0.9:0.1 --trajectories helix --duration 60 --out out/c1
     aftc campaign --noise 0.01,0.02,0.002,0.01 --noise-seeds 0:4 --out out/noisy
     aftc campaign --cluster tcp://10.0.0.5:8786 --out out/campaign
@@ -63,6 +65,7 @@ def _noise(text: str) -> tuple:
 
 
 def add_parser(sub) -> None:
+    from sim_bridge.plant import world
     p = sub.add_parser("campaign", help="fly a grid of motor faults and report survival (resumable)",
                        description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -80,6 +83,10 @@ def add_parser(sub) -> None:
     g.add_argument("--duration", type=positive, default=100.0, metavar="S", help="flight time, default 100")
     g.add_argument("--gains", default="default", metavar="NAME|FILE")
     g.add_argument("--log-hz", type=positive, default=50.0, help="log rate, must divide 500 (default 50)")
+    g.add_argument("--world-seeds", type=_ints, default=(0,), metavar="LIST",
+                   help="offsets of the world's seeds, one airframe draw, gust history and sensor noise "
+                        "each (default 0)")
+    world.add_arguments(p)
     p.add_argument("--out", metavar="DIR", help="results.jsonl, summary.md and figures go here")
     add_executor_options(p, "one per core")
     p.add_argument("--per-task", type=positive_int, default=32, metavar="N",
@@ -103,6 +110,7 @@ def run_report(args) -> int:
 
 def run(args) -> int:
     from gcs_scripts.research import campaign
+    from sim_bridge.plant import world
     from gcs_scripts.research.campaign_report import report
 
     if not args.out:
@@ -113,7 +121,8 @@ def run(args) -> int:
         grid = campaign.Grid(motors=args.motors, losses=args.losses or campaign.DEFAULT_LOSSES,
                              onsets=args.onsets, trajectories=args.trajectories, reconfigs=args.reconfig,
                              noise_seeds=args.noise_seeds, duration_s=args.duration, noise=args.noise,
-                             log_hz=args.log_hz, gains=args.gains)
+                             log_hz=args.log_hz, gains=args.gains, world=world.from_args(args),
+                             world_seeds=args.world_seeds)
     except (ValueError, OSError) as e:
         raise UserError(str(e)) from None
     out = Path(args.out)

@@ -65,9 +65,6 @@ def sim_config_from(args):
                          world=world.from_args(args))
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
-    if cfg.world.sensors != "ideal":          # a trajectory flies the compiled loop
-        from sim_bridge.runners.offline import ON_SENSORS_NEEDS_A_MISSION
-        raise UserError(ON_SENSORS_NEEDS_A_MISSION)
     return cfg
 
 

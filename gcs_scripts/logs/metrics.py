@@ -146,7 +146,41 @@ def record_summary(rec) -> dict:
         "physics_hz": cfg.control_hz * cfg.physics_substeps,
     }
     s["world"] = cfg.world.summary()
+    if rec.t_takeoff is not None:
+        s["world"]["takeoff_plant_time_s"] = float(rec.t_takeoff[0])
+    if rec.x_est is not None:
+        s["estimate_error"] = estimate_error(rec.x[:, 0], rec.x_est[:, 0])
     return s
+
+
+def estimate_error(x: np.ndarray, x_est: np.ndarray) -> dict:
+    """RMS of the autopilot's estimate against the truth (samples (T, NX), NaN rows skipped):
+    attitude as the angle of the rotation between them and roll/pitch/yaw apart (deg),
+    horizontal and vertical velocity (m/s), horizontal and vertical position (m)."""
+    from firmware_py.core.state import X_PHI, X_PSI, X_THETA, X_VX, X_VY, X_VZ, X_X, X_Y, X_Z
+    ok = np.all(np.isfinite(x_est), axis=1)
+    x, xe = x[ok], x_est[ok]
+    if not len(x):
+        return {}
+
+    def rms(a) -> float:
+        return float(np.sqrt(np.mean(np.square(a))))
+
+    d = xe - x
+    yaw = (d[:, X_PSI] + np.pi) % (2 * np.pi) - np.pi
+    return {"attitude_deg": float(np.degrees(rms(_rotation_angle(x[:, X_ATT], xe[:, X_ATT])))),
+            "roll_deg": float(np.degrees(rms(d[:, X_PHI]))), "pitch_deg": float(np.degrees(rms(d[:, X_THETA]))),
+            "yaw_deg": float(np.degrees(rms(yaw))),
+            "velocity_horizontal_mps": rms(np.hypot(d[:, X_VX], d[:, X_VY])), "velocity_vertical_mps": rms(d[:, X_VZ]),
+            "position_horizontal_m": rms(np.hypot(d[:, X_X], d[:, X_Y])), "position_vertical_m": rms(d[:, X_Z])}
+
+
+def _rotation_angle(att: np.ndarray, att_est: np.ndarray) -> np.ndarray:
+    """Angle (rad) of R_est^T R between two ZYX Euler attitudes, row by row."""
+    from scipy.spatial.transform import Rotation
+    r = Rotation.from_euler("ZYX", att[:, ::-1])
+    r_est = Rotation.from_euler("ZYX", att_est[:, ::-1])
+    return (r_est.inv() * r).magnitude()
 
 
 def _filtered_estimate(rec) -> np.ndarray:

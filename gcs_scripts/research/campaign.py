@@ -22,6 +22,7 @@ import numpy as np
 
 from firmware_py.core.config import RECONFIG_MODES
 from gcs_scripts.research.executors import local_executor, set_task_threads
+from sim_bridge.plant.world import PAPER, World
 
 RESULTS = "results.jsonl"
 PRELOAD = ("sim_bridge.runners.batch", "gcs_scripts.logs.metrics", "gcs_scripts.research.campaign")   # a worker's imports
@@ -33,18 +34,20 @@ _WALL_KEYS = ("wall_time_s", "real_time_factor")
 
 
 class Point(NamedTuple):
-    """One flight of the grid: fault of `motor` losing `loss` at `onset_s`."""
+    """One flight of the grid: fault of `motor` losing `loss` at `onset_s`, in the grid's world
+    with its three seeds (airframe draw, wind, sensors) offset by `world_seed`."""
     trajectory: str
     reconfig: str
     noise_seed: int
     onset_s: float
     motor: int
     loss: float
+    world_seed: int = 0
 
     @property
     def twin_key(self) -> tuple:
         """What the fault-free twin depends on: all but the fault."""
-        return self.trajectory, self.reconfig, self.noise_seed
+        return self.trajectory, self.reconfig, self.noise_seed, self.world_seed
 
 
 @dataclass(frozen=True)
@@ -59,9 +62,11 @@ class Grid:
     noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     log_hz: float = 50.0                 # must divide the 500 Hz control rate
     gains: str = "default"
+    world: World = PAPER                 # the command line's default is world.DEFAULT
+    world_seeds: tuple[int, ...] = (0,)  # offsets of the world's seeds: one draw, gust history and noise each
 
     def __post_init__(self) -> None:
-        for name in ("motors", "losses", "onsets", "trajectories", "reconfigs", "noise_seeds"):
+        for name in ("motors", "losses", "onsets", "trajectories", "reconfigs", "noise_seeds", "world_seeds"):
             v = getattr(self, name)
             if not v:
                 raise ValueError(f"{name}: at least one value")
@@ -81,18 +86,30 @@ class Grid:
             raise ValueError("noise seeds are integers >= 0")
         if len(self.noise_seeds) > 1 and not any(self.noise):
             raise ValueError("several noise seeds without noise fly the same flight: give the noise std")
+        if not all(isinstance(s, int) and s >= 0 for s in self.world_seeds):
+            raise ValueError("world seeds are integers >= 0")
+        w = self.world
+        if len(self.world_seeds) > 1 and w.sensors == "ideal" and w.uncertainty_text == "none" \
+                and w.wind.turbulence == "none":
+            raise ValueError("several world seeds in a world without chance (ideal sensors, no uncertainty, "
+                             "no turbulence) fly the same flight")
         sim_config(self, self.points()[0])             # SimConfig checks duration, rates, noise
 
     def points(self) -> list[Point]:
-        return [Point(tr, rc, seed, float(on), int(m), float(loss))
-                for tr in self.trajectories for rc in self.reconfigs for seed in self.noise_seeds
-                for on in self.onsets for m in self.motors for loss in self.losses]
+        return [Point(tr, rc, seed, float(on), int(m), float(loss), ws)
+                for ws in self.world_seeds for tr in self.trajectories for rc in self.reconfigs
+                for seed in self.noise_seeds for on in self.onsets for m in self.motors for loss in self.losses]
 
     def settings(self) -> dict:
         """What every flight of the campaign shares; stored on each line so a resume can
         tell a results file of another campaign."""
         return {"duration_s": float(self.duration_s), "noise": [float(v) for v in self.noise],
-                "log_hz": float(self.log_hz), "gains": self.gains}
+                "log_hz": float(self.log_hz), "gains": self.gains, "world": self.world.summary()}
+
+    def world_of(self, p: Point) -> World:
+        w = self.world
+        return replace(w, uncertainty_seed=w.uncertainty_seed + p.world_seed, wind_seed=w.wind_seed + p.world_seed,
+                       sensor_seed=w.sensor_seed + p.world_seed)
 
 
 @functools.lru_cache(maxsize=8)
@@ -110,7 +127,7 @@ def sim_config(grid: Grid, p: Point, faulty: bool = True):
     return SimConfig(trajectory=p.trajectory, duration_s=grid.duration_s,
                      faults=(MotorFault(p.motor, p.loss, p.onset_s),) if faulty else (),
                      core=CoreConfig(gains=_gains(grid.gains), reconfig=p.reconfig),
-                     log_hz=grid.log_hz, noise=tuple(grid.noise), noise_seed=p.noise_seed)
+                     log_hz=grid.log_hz, noise=tuple(grid.noise), noise_seed=p.noise_seed, world=grid.world_of(p))
 
 
 # ----------------------------------------------------------------------------- tasks
@@ -186,7 +203,7 @@ class ResultsError(ValueError):
 
 def point_key(d: dict) -> Point:
     return Point(str(d["trajectory"]), str(d["reconfig"]), int(d["noise_seed"]), float(d["onset_s"]),
-                 int(d["motor"]), float(d["loss"]))
+                 int(d["motor"]), float(d["loss"]), int(d.get("world_seed", 0)))
 
 
 def parse_results(data: bytes) -> tuple[list[dict], int]:

@@ -18,6 +18,7 @@ from gcs_scripts.logs import figures
 from firmware_py.files import write_atomic
 from gcs_scripts.logs.metrics import clean_json, record_summary
 from sim_bridge.plant.faults import MotorFault
+from sim_bridge.plant.world import PAPER
 from sim_bridge.runners.offline import SimConfig, simulate
 
 MODES = ("none", "addition", "scaling")
@@ -53,7 +54,7 @@ def scenario(trajectory: str, reconfig: str, faults=(PAPER_FAULT,), duration: fl
              **core) -> SimConfig:
     gains = load_gains(core.pop("gains", "default"))
     return SimConfig(trajectory=trajectory, duration_s=duration, faults=tuple(faults),
-                     core=CoreConfig(gains=gains, reconfig=reconfig, **core))
+                     core=CoreConfig(gains=gains, reconfig=reconfig, **core), world=PAPER)
 
 
 def _summary(cfg: SimConfig) -> dict:
@@ -189,6 +190,10 @@ def _md_header() -> list[str]:
         "Scenario: 55 % loss of effectiveness of motor 1 injected **in the plant** at t = 40 s;",
         "the autopilot learns of it only through its sliding-mode observer. 100 s flights,",
         "control 500 Hz, physics RK4 1 kHz, default gains (docs/gains.md), estimator: inversion.",
+        "World: **the paper's**, pinned (`--plant paper --sensors ideal`, no uncertainty, no wind):",
+        "the plant integrates the paper's eqs 1-11 and the autopilot flies on the exact state, so",
+        "these figures are the paper's own; the command lines' default world (6-DOF rigid body,",
+        "realistic sensors through the autopilot's EKF) is docs/world_models.md's.",
         "",
     ]
 

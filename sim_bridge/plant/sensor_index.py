@@ -19,8 +19,9 @@ from firmware_py.mavlink.hil_sensors import (FIELDS_ABS_PRESSURE, FIELDS_ACCEL, 
  C_BARO_STD, C_BARO_DRIFT, C_HOME_ALT,
  C_GPS_STD_H, C_GPS_STD_V, C_GPS_VSTD_H, C_GPS_VSTD_V,
  C_GPS_PHI, C_GPS_WALK_H, C_GPS_WALK_V, C_GPS_DRIFT_H, C_GPS_DRIFT_V,
- C_MAG_PERIOD, C_BARO_PERIOD, C_GPS_PERIOD, C_GPS_LATENCY) = range(30)
-NCOEF = 30
+ C_MAG_PERIOD, C_BARO_PERIOD, C_GPS_PERIOD, C_GPS_LATENCY,
+ C_GPS_EPH, C_GPS_EPV) = range(32)            # the last two: the accuracy a fix reports (m)
+NCOEF = 32
 
 # ---- state (one vector per vehicle) ----
 ST_GYRO_B = 0          # gyro bias (Gauss-Markov, starts at 0), rad/s (3)

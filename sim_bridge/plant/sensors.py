@@ -40,7 +40,7 @@ from firmware_py.frames import Home
 from sim_bridge.plant.rng import STREAM_SENSORS, NormalBank
 from sim_bridge.plant.sensor_index import (
     C_ACC_PHI, C_ACC_STD, C_ACC_TURN_ON, C_ACC_WALK, C_BARO_DRIFT, C_BARO_PERIOD, C_BARO_STD,
-    C_GPS_DRIFT_H, C_GPS_DRIFT_V, C_GPS_LATENCY, C_GPS_PERIOD, C_GPS_PHI, C_GPS_STD_H, C_GPS_STD_V,
+    C_GPS_DRIFT_H, C_GPS_DRIFT_V, C_GPS_EPH, C_GPS_EPV, C_GPS_LATENCY, C_GPS_PERIOD, C_GPS_PHI, C_GPS_STD_H, C_GPS_STD_V,
     C_GPS_VSTD_H, C_GPS_VSTD_V, C_GPS_WALK_H, C_GPS_WALK_V, C_GYRO_PHI, C_GYRO_STD, C_GYRO_TURN_ON,
     C_GYRO_WALK, C_HOME_ALT, C_MAG_E, C_MAG_N, C_MAG_PERIOD, C_MAG_PHI, C_MAG_STD, C_MAG_U,
     C_MAG_WALK, FIELDS_BARO, FIELDS_IMU, FIELDS_MAG, GQ_LEN, GQ_POS, GQ_ROW, GQ_T, GQ_VEL,
@@ -195,7 +195,17 @@ def coefficients(p: SensorParams, dt: float, home: Home | None = None) -> np.nda
     c[C_GPS_DRIFT_H], c[C_GPS_DRIFT_V] = p.gps_drift_h_m, p.gps_drift_v_m
     c[C_MAG_PERIOD], c[C_BARO_PERIOD], c[C_GPS_PERIOD] = t_mag, t_baro, t_gps
     c[C_GPS_LATENCY] = round(p.gps_latency_s * 1e6)
+    c[C_GPS_EPH], c[C_GPS_EPV] = p.gps_eph_m, p.gps_epv_m
     return c
+
+
+def normals_bound(coef: np.ndarray, dt_usec: int, steps: int) -> int:
+    """The most normals `steps` consecutive IMU periods of dt_usec can consume (sensor_step's
+    order: the IMU every period, each slower sensor at most once per its period, plus one)."""
+    def most(period_usec: float) -> int:
+        return -(-steps * dt_usec // int(period_usec)) + 1
+    return (N_IMU * steps + N_MAG * most(coef[C_MAG_PERIOD]) + N_BARO * most(coef[C_BARO_PERIOD])
+            + N_GPS * most(coef[C_GPS_PERIOD]))
 
 
 def isa_pressure_pa(alt_amsl_m: float) -> float:

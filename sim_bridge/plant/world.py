@@ -9,8 +9,11 @@ from the autopilot's model, and the wind. One value, the same flags in every run
                                 its own stream, rng.py); --uncertainty-seed, --wind-seed and
                                 --sensor-seed override one of them
 
-The paper's world (`PAPER`: paper plant, ideal sensors, no uncertainty, no wind) is what
-`aftc reproduce` pins. Choices: the paper plant cannot feel wind (its drag is on the ground
+The command lines fly `DEFAULT` unless told (6-DOF plant, realistic sensors, no uncertainty, no
+wind: what a SITL user expects); `--plant paper` alone means ideal sensors too (the paper's
+model has no accelerometer to read). The paper's world (`PAPER`: paper plant, ideal sensors, no
+uncertainty, no wind) is what `aftc reproduce` pins, and the library's default (SimConfig,
+Plant), so that code written against the paper keeps its exact figures. Choices: the paper plant cannot feel wind (its drag is on the ground
 speed, and eqs 1-11 have no air-relative velocity), so wind asks for the 6-DOF plant, and so do
 realistic sensors (an accelerometer reads the rigid body's specific force); on the
 paper plant an uncertainty draw applies what its model has (mass, inertia, the mean of the
@@ -111,6 +114,7 @@ class World:
 
 
 PAPER = World()
+DEFAULT = World(plant="6dof", sensors="realistic")
 
 
 def _arg(parse):
@@ -140,13 +144,16 @@ def _seed(text: str) -> int:
     return v
 
 
-def add_arguments(p: argparse.ArgumentParser, default: World = PAPER) -> None:
-    """The world's flags (module docstring) on a parser; `from_args` reads them back."""
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The world's flags (module docstring) on a parser, DEFAULT's values their defaults;
+    `from_args` reads them back."""
+    default = DEFAULT
     g = p.add_argument_group("world (plant physics, sensors, airframe uncertainty, wind)")
     g.add_argument("--plant", choices=PLANTS, default=default.plant,
                    help=f"truth dynamics: 6dof rigid body or the paper's model (default {default.plant})")
-    g.add_argument("--sensors", choices=SENSORS, default=default.sensors,
-                   help=f"what the autopilot gets: exact state or noisy sensors (default {default.sensors})")
+    g.add_argument("--sensors", choices=SENSORS, default=None,
+                   help=f"what the autopilot gets: noisy sensors through its estimator, or the exact state "
+                        f"(default {default.sensors} on the 6dof plant, ideal on the paper's)")
     g.add_argument("--uncertainty", type=_arg(_uncertainty), default=default.uncertainty_text,
                    metavar="none|realistic|SPEC",
                    help="true airframe drawn around the nominal one, e.g. mass=10%%,b=5%%,tau=20-50ms "
@@ -168,7 +175,8 @@ def from_args(args: argparse.Namespace) -> World:
     """The World of parsed `add_arguments` flags (ValueError if they do not make one)."""
     speed, direction = args.wind if args.wind is not None else (0.0, 0.0)
     seed = args.world_seed
-    return World(plant=args.plant, sensors=args.sensors,
+    sensors = args.sensors or (DEFAULT.sensors if args.plant == DEFAULT.plant else "ideal")
+    return World(plant=args.plant, sensors=sensors,
                  uncertainty=parse_uncertainty(args.uncertainty), uncertainty_text=args.uncertainty,
                  wind=WindParams(speed_mps=speed, from_deg=direction, turbulence=args.turbulence,
                                  gusts=tuple(args.gust)),

@@ -19,7 +19,7 @@ from firmware_py.health import ACCEL, AHRS, BARO, GPS, GYRO, MAG, PREARM
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID
 from firmware_py.mavlink.hil_sensors import FIELDS_BARO, FIELDS_IMU, FIELDS_MAG, hil_gps_message, hil_sensor_message
-from sitl import sitl
+from sitl import estimator_compiled, sitl
 
 G = 9.80665
 MAG_FLU = (0.0, 0.21, -0.43)          # gauss: facing east, the field north (body left) and down
@@ -90,6 +90,7 @@ def healthy(bits):
 
 
 def test_bad_sensor_frames_never_crash_the_autopilot_and_show_as_refusals(tmp_path):
+    estimator_compiled()                          # a cold autopilot would compile it on the first frame
     with sitl(tmp_path, with_sim=False) as s:
         p = FakePlant(s)
         # 1. at rest, good samples: every sensor present, enabled and healthy, armable

@@ -147,7 +147,7 @@ def test_a_killed_campaign_resumes_from_its_file(tmp_path, uninterrupted):
     _, whole = uninterrupted
     args = [sys.executable, "-m", "gcs_scripts.cli.main", "campaign", "--motors", "1,3", "--losses", "0,0.5,0.95",
             "--onsets", "3", "--trajectories", "helix,square", "--reconfig", "none,scaling", "--duration", "8",
-            "--per-task", "1", "--workers", "1", "--out", str(tmp_path)]
+            "--per-task", "1", "--workers", "1", "--plant", "paper", "--out", str(tmp_path)]
     path = tmp_path / campaign.RESULTS
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -195,6 +195,9 @@ def aftc(*args, timeout=60):
     (["--noise", "0.1,0.1"], "four std values"),
     (["--noise-seeds", "0,1"], "without noise"),
     (["--noise-seeds", "0.5"], "integers expected"),
+    (["--plant", "paper", "--world-seeds", "0,1"], "without chance"),
+    (["--world-seeds", "-1"], "integers expected"),
+    (["--turbulence", "hurricane"], "unknown turbulence level"),
     (["--duration", "-1"], "must be > 0"),
     (["--per-task", "80"], "--per-task"),
     (["--workers", "0"], "must be >= 1"),
@@ -238,3 +241,24 @@ def test_the_report_from_the_results_file_alone(tmp_path, capsys, uninterrupted)
     assert n_ok == 16 and f"{n_ok} survived" in md
     for name in ("campaign_helix_survival.png", "campaign_helix_detection.png", "campaign_square_survival.png"):
         assert (tmp_path / name).stat().st_size > 5000 and f"]({name})" in md
+
+
+def test_a_world_seed_axis_flies_one_airframe_draw_wind_and_noise_each(tmp_path):
+    """The command lines' world (6-DOF, realistic sensors) with an airframe draw and
+    turbulence: two world seeds are two flights of each point, each with its own twin, and
+    their lines carry the world; the same seed is the same flight as offline.simulate."""
+    from sim_bridge.plant.world import from_flags
+    from sim_bridge.runners.offline import simulate
+    world = from_flags(["--uncertainty", "realistic", "--turbulence", "light", "--world-seed", "5"])
+    grid = campaign.Grid(motors=(2,), losses=(0.5,), onsets=(3.0,), trajectories=("helix",), reconfigs=("scaling",),
+                         duration_s=6.0, world=world, world_seeds=(0, 1))
+    prog = campaign.run_campaign(grid, tmp_path, None)
+    assert (prog.done, prog.ran) == (2, 2)
+    lines = campaign.read_results(tmp_path / campaign.RESULTS)
+    by_seed = {r["point"]["world_seed"]: r for r in lines}
+    assert set(by_seed) == {0, 1} and all(r["settings"]["world"]["turbulence"] == "light" for r in lines)
+    assert [by_seed[s]["summary"]["world"]["sensor_seed"] for s in (0, 1)] == [5, 6]
+    a, b = (by_seed[s]["summary"] for s in (0, 1))
+    assert a["tracking"] != b["tracking"]
+    alone = simulate(campaign.sim_config(grid, campaign.point_key(by_seed[1]["point"])))
+    assert alone.t_takeoff[0] == by_seed[1]["summary"]["world"]["takeoff_plant_time_s"]

@@ -55,11 +55,11 @@ def test_gains_file_is_accepted(tmp_path):
     (["--duration", "-1"], "must be > 0"),
     (["--reconfig", "magic"], "invalid choice"),
     (["--gains", "nosuchgains"], "unknown gains"),
-    (["--wind", "5@270"], "wind needs --plant 6dof"),
+    (["--plant", "paper", "--wind", "5@270"], "wind needs --plant 6dof"),
     (["--plant", "6dof", "--wind", "nan@270"], "wind speed must be a finite number, got 'nan'"),
     (["--plant", "6dof", "--turbulence", "hurricane"], "unknown turbulence level 'hurricane'"),
     (["--uncertainty", "mass=-3%"], "uncertainty mass must be within"),
-    (["--plant", "6dof", "--sensors", "realistic"], "flies through the autopilot's Vehicle"),
+    (["--plant", "paper", "--sensors", "realistic"], "needs --plant 6dof"),
 ])
 def test_bad_input_gives_one_clear_line(tmp_path, args, needle):
     out = tmp_path / "never.json"

@@ -38,7 +38,7 @@ from gcs_scripts.sitl.processes import start_vehicle
 from mavproxy_session import start_mavproxy, write_wpl
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.runners.offline import SimConfig, simulate
-from sitl import ROOT, free_ports
+from sitl import PAPER_WORLD, ROOT, free_ports
 
 FIGURES = {"path3d", "attitude", "height", "controls", "rotors", "fault_estimate"}
 HELIX_INSTANCE = 60
@@ -117,7 +117,7 @@ def short_mission(hold_s: float = 1.0, east: float = 1.0, up: float = 1.2) -> tu
 def helix(tmp_path_factory):
     out = tmp_path_factory.mktemp("sitl_helix")
     t0 = time.monotonic()
-    rc = main(["sitl", "--mission", "helix", "--fault", "1:0.55@40", "--lockstep",
+    rc = main(["sitl", "--mission", "helix", "--fault", "1:0.55@40", "--lockstep", *PAPER_WORLD,
                "--first-instance", str(HELIX_INSTANCE), "--out", str(out)])
     wall = time.monotonic() - t0
     rec = simulate(SimConfig(trajectory="helix", faults=(MotorFault.parse("1:0.55@40"),), duration_s=100))
@@ -241,7 +241,7 @@ def test_three_vehicles_each_report_their_own_fault(tmp_path):
     faults = {0: (1, 0.55, 3.0), 1: (2, 0.3, 3.5), 2: (3, 0.2, 4.0)}
     out = tmp_path / "fleet"
     args = ["sitl", "--instances", "3", "--first-instance", str(FLEET_INSTANCE), "--mission", str(mission),
-            "--max-time", "60", "--out", str(out)]
+            "--max-time", "60", "--out", str(out), *PAPER_WORLD]
     for k, (motor, loss, onset) in faults.items():
         args += ["--fault", f"{k}={motor}:{loss}@{onset:g}"]
     t0 = time.monotonic()
@@ -371,7 +371,7 @@ def test_interrupting_a_run_stops_everything_and_keeps_the_log(tmp_path, how):
     instance = SIGNAL_INSTANCE + ["ctrl-c", "sigint", "sigterm"].index(how)
     out = tmp_path / "out"
     tlog = out / f"vehicle{ports.sysid_of(instance)}" / "flight.tlog"
-    proc = subprocess.Popen([*AFTC, "sitl", "--mission", "helix",
+    proc = subprocess.Popen([*AFTC, "sitl", "--mission", "helix", *PAPER_WORLD,
                              "--first-instance", str(instance), "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -421,7 +421,7 @@ def _may_set_fifo() -> bool:
 def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
     """aftc sitl --speedup 1 --rt: autopilot and plant each pinned to a CPU, different ones
     where there are two, under SCHED_FIFO where the OS allows it (else running, warned)."""
-    proc = subprocess.Popen([*AFTC, "sitl", "--speedup", "1", "--rt", "--no-script",
+    proc = subprocess.Popen([*AFTC, "sitl", "--speedup", "1", "--rt", "--no-script", *PAPER_WORLD,
                              "--first-instance", str(RT_INSTANCE), "--out", str(tmp_path / "out")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -462,7 +462,8 @@ def test_plot_of_a_log_recorded_by_mavproxy(tmp_path):
     wpl = write_wpl(tmp_path / "short.txt", short_mission(hold_s=4.0, east=1.5, up=1.5))   # no home line
     api = connect(f"udpin:127.0.0.1:{port_map['api']}")         # to know when the plant is there
     mp = start_mavproxy(f"udpin:127.0.0.1:{port_map['gcs']}", sysid, tmp_path / "mavproxy")
-    v = start_vehicle(MAVPROXY_INSTANCE, data_dir=tmp_path / "ap", lockstep=True, port_map=port_map, cwd=ROOT)
+    v = start_vehicle(MAVPROXY_INSTANCE, data_dir=tmp_path / "ap", lockstep=True, port_map=port_map, cwd=ROOT,
+                      sim_args=PAPER_WORLD)
     try:
         mp.expect(rf"^Detected vehicle {sysid}:1 on link 0", timeout=30)
         deadline = time.monotonic() + 30

@@ -74,3 +74,33 @@ def test_the_controller_never_reads_the_truth_the_plant_sends_for_logs():
     plain, fed = _fly(False), _fly(True)
     assert plain == fed
     assert len(plain) > 1000
+
+
+def test_the_estimate_in_a_real_world_helix():
+    """Issue 13's estimator figures, as a test: the paper's helix (100 s) on the 6-DOF plant with
+    realistic sensors, a realistic airframe draw and moderate turbulence, world seeds 0-4; the
+    autopilot's estimate against the plant's truth. Horizontal velocity and position hold their
+    targets for every seed; the tilt holds 0.5 deg beyond what no estimator can see on this
+    flight (the issue's 0.5 deg is met only where that is small: seeds 0, 1): the accelerometer's horizontal bias (its turn-on bias and
+    up to 0.1 m/s^2 of bias walk), which at a constant heading is the same to every sensor as a
+    tilt of b/g (docs/estimator.md)."""
+    import math
+    from firmware_py.core.config import CoreConfig, load_gains
+    from gcs_scripts.logs.metrics import estimate_error
+    from sim_bridge.plant.sensor_index import ST_ACC_T0
+    from sim_bridge.plant.sensors import REALISTIC, Sensors
+    from sim_bridge.runners.offline import simulate
+    tilts = []
+    for seed in range(5):
+        world = from_flags(["--uncertainty", "realistic", "--turbulence", "moderate", "--world-seed", str(seed)])
+        rec = simulate(SimConfig(trajectory="helix", duration_s=100.0, world=world, fault_free_companion=False,
+                                 core=CoreConfig(gains=load_gains("default"), reconfig="none")))
+        assert rec.completed, rec.end_reason
+        e = estimate_error(rec.x[:, 0], rec.x_est[:, 0])
+        assert e["velocity_horizontal_mps"] <= 0.1 and e["position_horizontal_m"] <= 0.3, (seed, e)
+        assert e["position_vertical_m"] <= 0.1, (seed, e)                   # the barometer's height
+        tilt = math.hypot(e["roll_deg"], e["pitch_deg"])
+        bias = Sensors(REALISTIC, seed=seed).st[ST_ACC_T0:ST_ACC_T0 + 2]
+        assert tilt <= 0.5 + math.degrees((math.hypot(*bias) + 0.1) / 9.80665), (seed, e, bias)
+        tilts.append(tilt)
+    assert min(tilts) <= 0.5, tilts

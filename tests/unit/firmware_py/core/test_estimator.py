@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from firmware_py.core import estimator_state as es
-from firmware_py.core.estimator import (GRAVITY, NEW_BARO, NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, EkfState,
+from firmware_py.core.estimator import (GRAVITY, reason_text, NEW_BARO, NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, EkfState,
                                         Estimator, ekf_batch_step)
 from firmware_py.core.estimator_config import (GAZEBO_ACC_B_NOISE, GAZEBO_ACC_NOISE, GAZEBO_GYR_B_NOISE,
                                                GAZEBO_GYR_NOISE, EstimatorConfig)
@@ -150,13 +150,13 @@ def run(flight: Flight, est: Estimator, k0: int = 0, k1: int | None = None, log=
         tk = flight.t[k]
         est.predict(tk, flight.gyro[k], flight.accel[k])
         gps_new, baro_new, mag_new = flight.new(k)
+        if mag_new:                                   # the autopilot's order (estimation.py)
+            est.fuse_mag(tk, flight.mag[k])
+        if baro_new:
+            est.fuse_baro(tk, flight.baro[k])
         if gps_new:
             g = flight.gps[k]
             est.fuse_gps(tk, g[0:3], g[3:6], g[6], g[7], g[8])
-        if baro_new:
-            est.fuse_baro(tk, flight.baro[k])
-        if mag_new:
-            est.fuse_mag(tk, flight.mag[k])
         if log is not None:
             log.append((k, est.x(), est.quaternion))
 
@@ -240,8 +240,9 @@ def test_the_delayed_horizon_beats_fusing_the_old_fix_as_current(circle, circle_
 
 def self_aligned(flight: Flight, config: EstimatorConfig | None = None, n_imu: int = 10) -> Estimator:
     """An estimator given the first n_imu IMU samples at rest: the next magnetometer sample
-    aligns it from their mean (run from n_imu on)."""
-    est = Estimator(config)
+    aligns it from their mean (run from n_imu on). The flights start in the air, so GPS gives
+    the height (EKF_GPS_HGT 1) unless the config says otherwise."""
+    est = Estimator(config or EstimatorConfig(gps_hgt=1.0))
     for k in range(n_imu):
         assert est.predict(flight.t[k], flight.gyro[k], flight.accel[k]) == 0
     return est
@@ -265,7 +266,7 @@ def test_hover_and_yaw_spin_from_their_own_alignment(kind):
 
 def test_alignment_from_the_first_samples_and_the_convergence_check():
     flight = fly("hover", 30.0, seed=5)
-    est = Estimator()
+    est = Estimator(EstimatorConfig(gps_hgt=1.0))                       # the hover starts in the air
     assert est.converged() == (False, "not aligned (no accelerometer and magnetometer sample yet)")
     assert est.faults & es.F_NOT_ALIGNED
     for k in range(6):                                                  # kept for the alignment
@@ -393,7 +394,7 @@ def test_estimator_status_has_the_mavlink_fields(circle_flown):
 
 def test_the_batch_kernel_is_the_single_vehicle_wrapper():
     flights = [fly(kind, 4.0, seed=s) for s, kind in enumerate(("circle", "spin", "hover"))]
-    configs = [EstimatorConfig(), EstimatorConfig(gps_delay_s=0.05), EstimatorConfig(head_noise=0.1)]
+    configs = [EstimatorConfig(), EstimatorConfig(gps_delay_s=0.05, gps_hgt=1.0), EstimatorConfig(head_noise=0.1)]
     singles = []
     for f, c in zip(flights, configs):
         est = Estimator(c)
@@ -413,3 +414,19 @@ def test_the_batch_kernel_is_the_single_vehicle_wrapper():
         np.testing.assert_allclose(X[i], est.x(), rtol=0, atol=1e-12)
         for a, b in zip(state, est.state):
             np.testing.assert_allclose(a[i], b[0], rtol=0, atol=1e-12)
+
+
+def test_one_call_step_is_the_separate_calls():
+    """Estimator.step (what the autopilot calls each period) = predict and fusions one by one."""
+    f = fly("circle", 4.0, seed=3)
+    one, many = Estimator(), Estimator()
+    run(f, many)
+    for k in range(len(f.t)):
+        gps_new, baro_new, mag_new = f.new(k)
+        g = f.gps[k]
+        one.step(f.t[k], f.gyro[k], f.accel[k], f.mag[k] if mag_new else None, f.baro[k] if baro_new else None,
+                 (g[0:3], g[3:6], g[6], g[7], g[8]) if gps_new else None)
+    np.testing.assert_array_equal(one.last_x, many.x())
+    assert one.converged() == many.converged() == (one.why == 0, reason_text(one.why))
+    for a, b in zip(one.state, many.state):
+        np.testing.assert_array_equal(a, b)

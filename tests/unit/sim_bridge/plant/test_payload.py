@@ -17,7 +17,7 @@ from sim_bridge.plant.plant import Plant, initial_state
 from sim_bridge.plant.world import from_flags
 
 PELICAN = load_airframe("pelican")
-SIX = from_flags(["--plant", "6dof"])
+SIX = from_flags(["--plant", "6dof", "--sensors", "ideal"])
 G = PELICAN.gravity_mps2
 M = PELICAN.mass_kg
 L = PELICAN.arm_length_m

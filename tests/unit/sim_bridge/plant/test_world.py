@@ -8,10 +8,10 @@ import pytest
 from firmware_py.airframe import load_airframe
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.plant.plant import Plant
-from sim_bridge.plant.world import PAPER, World, from_flags
+from sim_bridge.plant.world import DEFAULT, PAPER, World, from_flags
 from sim_bridge.runners.offline import SimConfig, initial_state_at, simulate
 
-WINDY = ["--plant", "6dof", "--uncertainty", "realistic", "--wind", "4@250", "--turbulence", "moderate",
+WINDY = ["--plant", "6dof", "--sensors", "ideal", "--uncertainty", "realistic", "--wind", "4@250", "--turbulence", "moderate",
          "--gust", "3@200:2:5", "--world-seed", "11", "--sensor-seed", "2"]
 
 
@@ -20,11 +20,13 @@ def test_flags_round_trip_and_seeds():
     assert (w.uncertainty_seed, w.wind_seed, w.sensor_seed) == (11, 11, 2)
     assert from_flags(w.to_args()) == w
     assert w.summary()["turbulence"] == "moderate" and w.summary()["gusts"] == [[3.0, 200.0, 2.0, 5.0]]
-    assert from_flags([]) == PAPER and PAPER.ideal and not w.ideal
+    assert from_flags([]) == DEFAULT == World(plant="6dof", sensors="realistic")   # what SITL users expect
+    assert from_flags(["--plant", "paper"]) == PAPER and PAPER.ideal and not w.ideal
 
 
 @pytest.mark.parametrize("flags, says", [
-    (["--wind", "5@270"], "wind needs --plant 6dof"),
+    (["--plant", "paper", "--wind", "5@270"], "wind needs --plant 6dof"),
+    (["--plant", "paper", "--sensors", "realistic"], "6dof"),
     (["--plant", "6dof", "--wind", "nan@270"], "'nan'"),
     (["--plant", "6dof", "--wind=-2@270"], "'-2'"),
     (["--plant", "6dof", "--turbulence", "hurricane"], "'hurricane'"),

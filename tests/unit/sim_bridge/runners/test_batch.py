@@ -89,7 +89,7 @@ def test_each_member_flies_its_own_world_as_alone():
     """Members on the rigid body with their own airframe draws, winds and gusts (and one
     without wind): each record is its offline flight alone, to the last bit."""
     from sim_bridge.plant.world import from_flags
-    six = ["--plant", "6dof"]
+    six = ["--plant", "6dof", "--sensors", "ideal"]
     worlds = [from_flags(six + ["--uncertainty", "realistic", "--world-seed", "1", "--wind", "3@90",
                                 "--turbulence", "moderate", "--gust", "4@180:1.5:2"]),
               from_flags(six + ["--uncertainty", "realistic", "--world-seed", "2", "--wind", "5@300",
@@ -103,3 +103,32 @@ def test_each_member_flies_its_own_world_as_alone():
     assert not np.array_equal(batch[0].x[-1], batch[1].x[-1])
     with pytest.raises(ValueError, match="shares its plant"):
         simulate_batch([cfgs[0], SimConfig(duration_s=5.0)])
+
+
+def test_with_sensors_each_member_settles_and_flies_on_its_estimate_as_alone():
+    """The default world (6-DOF, realistic sensors, the autopilot's EKF): every member settles
+    on the ground for as long as its own sensors take, then flies on its estimate; each record
+    is its flight alone to the last bit, the fault-free twin of offline.simulate draws the
+    flight's noise, and a different sensor seed is a different flight."""
+    from sim_bridge.plant.world import from_flags
+    worlds = [from_flags(["--world-seed", "1"]),
+              from_flags(["--world-seed", "2", "--uncertainty", "realistic", "--wind", "2@90",
+                          "--turbulence", "light"]),
+              from_flags(["--world-seed", "1"])]
+    cfgs = [SimConfig(trajectory="helix", duration_s=10.0, faults=(MotorFault.parse("1:0.55@5"),), world=worlds[0]),
+            SimConfig(trajectory="square", duration_s=10.0, world=worlds[1], core=DEFAULT.with_(reconfig="scaling")),
+            SimConfig(trajectory="hover", duration_s=10.0, world=worlds[2])]
+    batch = simulate_batch(cfgs)
+    for cfg, rec in zip(cfgs, batch):
+        alone = simulate(replace(cfg, fault_free_companion=False))
+        _same(rec, alone)
+        assert np.array_equal(rec.x_est, alone.x_est) and np.array_equal(rec.t_takeoff, alone.t_takeoff)
+        assert rec.completed and 2.0 < rec.t_takeoff[0] < 30.0                # settled on the ground first
+        err = np.abs(rec.x_est[:, 0] - rec.x[:, 0])
+        assert err[:, [6, 8]].max() < np.radians(3.0) and err[:, [0, 2, 4]].max() < 1.5, err.max(axis=0)
+    assert batch[0].t_takeoff[0] != batch[1].t_takeoff[0] or not np.array_equal(batch[0].x_est[:50], batch[1].x_est[:50])
+    assert batch[0].detected[0] and batch[0].isolated[0, 0] and not batch[2].detected[0]
+    twin = simulate(cfgs[0])                                                   # flight + fault-free twin
+    assert twin.x.shape[1] == 2 and np.array_equal(twin.t_takeoff, batch[0].t_takeoff.repeat(2))
+    k = np.searchsorted(twin.t, 4.9)                                           # before the fault: one flight
+    assert np.array_equal(twin.x_est[:k, 0], twin.x_est[:k, 1]) and not twin.detected[1]
