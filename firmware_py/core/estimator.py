@@ -229,7 +229,8 @@ def propagate_covariance(P, R, aw, dt, ecp):
         P[E_V + j, E_V + j] += qa
         P[E_BG + j, E_BG + j] += qbg
         P[E_BA + j, E_BA + j] += qba
-    P[E_BARO, E_BARO] += ecp[EC_BARO_B_NOISE] ** 2 * dt
+    if ecp[EC_GPS_HGT] != 0.0:                 # with the baro as the height reference its offset
+        P[E_BARO, E_BARO] += ecp[EC_BARO_B_NOISE] ** 2 * dt     # is fixed: nothing else sees z
 
 
 @kernel
@@ -773,10 +774,11 @@ def ekf_fuse_baro(i, es, ecp, t, alt, scr):
     var = ecp[EC_BARO_NOISE] ** 2
     if st[i, S_BARO_INIT] == 0.0:              # offset = alt - z: its error is -dz's, plus the noise
         nom[i, N_BARO] = alt - nom[i, N_PZ]
+        baro_ref = ecp[EC_GPS_HGT] == 0.0      # the reference: z is the baro's from here, offset exact
         for m in range(NE):
-            P[E_BARO, m] = -P[E_PZ, m]
-            P[m, E_BARO] = -P[m, E_PZ]
-        P[E_BARO, E_BARO] = P[E_PZ, E_PZ] + var
+            P[E_BARO, m] = 0.0 if baro_ref else -P[E_PZ, m]
+            P[m, E_BARO] = 0.0 if baro_ref else -P[m, E_PZ]
+        P[E_BARO, E_BARO] = 0.0 if baro_ref else P[E_PZ, E_PZ] + var
         st[i, S_BARO_INIT] = 1.0
         return DID_RESET
     delta = hist_lookup(i, es, t - ecp[EC_BARO_DELAY], row)

@@ -59,7 +59,7 @@ class EstimatorConfig:
     gyr_max: float = 35.0               # rad/s, a larger gyro sample is absurd (2000 °/s)
     acc_max: float = 160.0              # m/s², a larger specific force is absurd (16 g)
     dt_max: float = 0.05                # s, the longest IMU step integrated (longer: clamped)
-    gps_hgt: float = 0.0                # 1: GPS height fused; 0: the barometer is the height reference
+    gps_hgt: float = 1.0                # 1: GPS height fused; 0: the barometer is the height reference
                                         #   (EKF2_HGT_REF baro): z starts at 0 and GPS gives vertical speed only
 
     def __post_init__(self) -> None:

@@ -87,6 +87,11 @@ def cmd_simulate(args) -> int:
           f" | rms pos err before/after fault {_f(tr['rms_pos_err_before_fault_m'])}/"
           f"{_f(tr['rms_pos_err_after_fault_m'])} m | detected at {_f(fe['detected_at_s'])} s,"
           f" motor {fe['isolated_motor']}, loss {fe['final_loss']}")
+    if est := summary.get("estimate_error"):
+        print(f"world: {cfg.world.plant} plant, {cfg.world.sensors} sensors, take-off at plant time "
+              f"{summary['world']['takeoff_plant_time_s']:.2f} s | estimate vs truth, rms: attitude "
+              f"{_f(est.get('attitude_deg'))} deg, horizontal velocity {_f(est.get('velocity_horizontal_mps'))} m/s, "
+              f"horizontal position {_f(est.get('position_horizontal_m'))} m")
     if not args.json:
         print(text)
     return 0 if summary["completed"] else 1

@@ -146,7 +146,7 @@ def record_summary(rec) -> dict:
         "physics_hz": cfg.control_hz * cfg.physics_substeps,
     }
     s["world"] = cfg.world.summary()
-    if rec.t_takeoff is not None:
+    if rec.t_takeoff is not None and cfg.world.sensors == "realistic":     # settled first
         s["world"]["takeoff_plant_time_s"] = float(rec.t_takeoff[0])
     if rec.x_est is not None:
         s["estimate_error"] = estimate_error(rec.x[:, 0], rec.x_est[:, 0])

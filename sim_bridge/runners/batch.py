@@ -35,7 +35,8 @@ from firmware_py.core.estimator_state import NEC, S_ALIGNED
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import big_kernel, kernel, parallel_loop
-from firmware_py.core.state import NX, X_PSI
+from firmware_py.core.reference import NREF, REF_X, REF_Y, REF_Z
+from firmware_py.core.state import NX, X_PSI, X_X, X_Y, X_Z
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.mavlink.hil_sensors import FIELDS_MAG, FIELDS_PRESSURE_ALT
 from firmware_py.vehicle import vehicle_config
@@ -112,6 +113,7 @@ class _Sensing:
         self.ecp = np.zeros((m, NEC))
         self.es = EkfState.new(m)
         self.xe = np.zeros((m, NX))
+        self.off = np.zeros((n, 3))                     # the reference's shift at take-off (x, y, z)
         self.per_chunk = 1
         self.bank = NormalBank.of_seeds([c.world.sensor_seed for c in cfgs[:m]] or [0], STREAM_SENSORS, 1)
         if not self.on:
@@ -128,7 +130,7 @@ class _Sensing:
     def arrays(self) -> tuple:
         self.bank.ensure(self.per_chunk)
         return (self.on, self.t0, self.settled, self.coef, self.st, self.out, self.bank.buf, self.bank.cur,
-                tuple(self.es), self.ecp, self.xe)
+                tuple(self.es), self.ecp, self.xe, self.off)
 
 
 def _ecp(cfg: SimConfig) -> np.ndarray:
@@ -189,6 +191,24 @@ def _plant_period(i, t_usec, dt, X, W, W_cmd, faults, status, six_dof, windy, S,
 
 
 @kernel
+def _reference(i, k, refs, which, XE, OFF, sensed, ref):
+    """ref <- vehicle i's reference at period k; on sensors shifted by OFF[i], the estimate's
+    offset from the reference's start at take-off (set at k = 0, the settled estimate), as
+    an autopilot takes off from where it estimates it is (on the truth's ground, an estimate
+    above the reference's start made the controller hold the vehicle down, rocking on its legs)."""
+    for j in range(NREF):
+        ref[j] = refs[k, which[i], j]
+    if sensed and k == 0:
+        OFF[i, 0] = XE[i, X_X] - ref[REF_X]
+        OFF[i, 1] = XE[i, X_Y] - ref[REF_Y]
+        OFF[i, 2] = XE[i, X_Z] - ref[REF_Z]
+    if sensed:
+        ref[REF_X] += OFF[i, 0]
+        ref[REF_Y] += OFF[i, 1]
+        ref[REF_Z] += OFF[i, 2]
+
+
+@kernel
 def _log_row(i, li, log_x, log_ref, log_wc, log_w, log_d, log_eff, log_xe, X, ref, W_cmd, W, diag, EFF, x_est):
     """Vehicle i's sample li: truth, reference, commands, rotors, diagnostics, effectiveness,
     and the estimate it flew on (when the log has room for one). The log's arrays come one
@@ -227,7 +247,7 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
     alive, k_end, why = outcome
     log_x, log_ref, log_wc, log_w, log_d, log_eff, log_xe = logs
     six_dof, windy, S, BP, AF_PLANT, F_SPEC, WIND, wcoef, wgusts, wst, wnrm, wcur = world
-    sensed, T0, settled, scoef, sst, sout, snrm, scur, es, ECP, XE = sensing
+    sensed, T0, settled, scoef, sst, sout, snrm, scur, es, ECP, XE, OFF = sensing
     physics = (dt, substeps, crash_speed, crash_angle)
     dt_usec = round(dt * 1e6)
     n = X.shape[0]
@@ -239,6 +259,7 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
         escr = ekf_scratch()
         io = (np.zeros(NIMU), np.zeros(NGPS), np.zeros(3), np.zeros(NNEW, dtype=np.bool_))
         xm = np.empty(NX)
+        ref = np.empty(NREF)
         # One call site per kernel: an inlined kernel is compiled again at each (jit.py). A write
         # to a bundle's array must be read after it in the body, or numba drops it (jit.py):
         # the loop's first test reads alive and settled, so a vehicle stops by `continue`.
@@ -259,7 +280,7 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
                     settled[i] = True
                     T0[i] = t_usec
                     continue
-            ref = refs[k, which[i]]
+            _reference(i, k, refs, which, XE, OFF, sensed, ref)
             if not settling:
                 apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
                 for j in range(NX):

@@ -196,7 +196,7 @@ def aftc(*args, timeout=60):
     (["--noise-seeds", "0,1"], "without noise"),
     (["--noise-seeds", "0.5"], "integers expected"),
     (["--plant", "paper", "--world-seeds", "0,1"], "without chance"),
-    (["--world-seeds", "-1"], "integers expected"),
+    (["--world-seeds", "-1"], "world seeds are integers >= 0"),
     (["--turbulence", "hurricane"], "unknown turbulence level"),
     (["--duration", "-1"], "must be > 0"),
     (["--per-task", "80"], "--per-task"),

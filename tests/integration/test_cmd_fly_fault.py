@@ -325,7 +325,7 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
     2 m hover: the autopilot is not told; its observer takes the weight. Measured: the altitude
     dips 21 mm about 0.25 s after the pick-up and climbs back (1.981 m 1 s after, 1.988 m 10 s
     after), tilts < 0.04 rad while its rotors take the shifted CoM."""
-    with sitl(tmp_path, sim_args=("--plant", "6dof")) as s:
+    with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
         s.heartbeat()
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
         m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
@@ -377,7 +377,8 @@ def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[l
 def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path):
     """On realistic sensors (6-DOF), `aftc fault gps --off` in a 2 m hover: the plant stops
     sending HIL_GPS, the EKF's horizontal accuracy grows and after its 5 s aiding timeout
-    (EKF_NOAID_TOUT) ESTIMATOR_STATUS drops EST_POS_HORIZ_ABS; `--on` brings it back."""
+    (EKF_NOAID_TOUT) ESTIMATOR_STATUS drops EST_POS_HORIZ_ABS; `--on` brings it back. The
+    autopilot's GPS-loss failsafe has meanwhile landed the vehicle on dead reckoning."""
     horiz_abs = aftc.ESTIMATOR_POS_HORIZ_ABS
     with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "realistic", "--world-seed", "5")) as s:
         s.heartbeat()
@@ -411,7 +412,9 @@ def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path
     assert acc0 < 1.0 and acc_max > 2 * acc0
     assert 4.5 < lost[0] - t_off < 5.0 + 0.6    # 5 s aiding timeout from the last fix fused (<= 0.2 s before)
     assert back[0] - t_on < 0.6 + 0.4 and after[-1][2] < 1.5   # the next fix (0.2 s + 0.12 s late), 2 Hz
-    assert -last.z > 1.0                                     # still flying
+    # the GPS-loss failsafe (FS_GPS_TIMEOUT 3 s, FS_GPS_ACTION land) acted on the long outage
+    assert any("GPS lost" in t for t in texts), texts
+    assert -last.z < 0.5, -last.z                            # landed on dead reckoning
 
 
 def plant_time(texts: list[str], prefix: str) -> float:

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sitl import in_world
+
 from firmware_py.airframe import load_airframe
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil import PLANT_COMPID, actuator_message, state_from_odometry
@@ -425,7 +427,7 @@ class UdpAutopilot(Peer):
 @contextmanager
 def aftc_sim(ap: UdpAutopilot, *args: str):
     proc = subprocess.Popen([sys.executable, "-m", "sim_bridge.hil.sim_process", "--autopilot",
-                             f"127.0.0.1:{ap.port}", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             f"127.0.0.1:{ap.port}", *in_world(args)], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     try:
         yield proc
@@ -562,7 +564,7 @@ def test_real_time_with_duration_over_udp():
 @pytest.mark.parametrize("args", [["--rate", "abc"], ["--fault", "9:0.5@1"], ["--lockstep", "--speedup", "2"],
                                   ["--start", "0,0,-1,0"], ["--noise-std", "pos=-1"], ["--cpu", "4096"],
                                   ["--bogus"], ["--gps-outage", "30"], ["--gps-outage", "5:-1"],
-                                  ["--gps-outage", "5:10"]])            # the last: ideal sensors have no GPS
+                                  ["--plant", "paper", "--gps-outage", "5:10"]])   # the last: ideal sensors have no GPS
 def test_bad_cli_argument_is_one_line_and_exit_2(args):
     r = subprocess.run([sys.executable, "-m", "sim_bridge.hil.sim_process", *args], cwd=ROOT,
                        capture_output=True, text=True, timeout=30)

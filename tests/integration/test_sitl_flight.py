@@ -136,7 +136,7 @@ def test_square_mission_in_steps_lockstep_matches_offline(tmp_path):
         assert d.min() < 0.3
 
 
-WORLD = ("--plant", "6dof", "--uncertainty", "mass=5%,inertia=10%,b=3%,motor=2%", "--wind", "4@250",
+WORLD = ("--plant", "6dof", "--sensors", "ideal", "--uncertainty", "mass=5%,inertia=10%,b=3%,motor=2%", "--wind", "4@250",
          "--turbulence", "moderate", "--world-seed", "7")
 
 

@@ -98,7 +98,7 @@ def test_the_estimate_in_a_real_world_helix():
         assert rec.completed, rec.end_reason
         e = estimate_error(rec.x[:, 0], rec.x_est[:, 0])
         assert e["velocity_horizontal_mps"] <= 0.1 and e["position_horizontal_m"] <= 0.3, (seed, e)
-        assert e["position_vertical_m"] <= 0.1, (seed, e)                   # the barometer's height
+        assert e["position_vertical_m"] <= 0.6, (seed, e)                   # the GPS's height error
         tilt = math.hypot(e["roll_deg"], e["pitch_deg"])
         bias = Sensors(REALISTIC, seed=seed).st[ST_ACC_T0:ST_ACC_T0 + 2]
         assert tilt <= 0.5 + math.degrees((math.hypot(*bias) + 0.1) / 9.80665), (seed, e, bias)
