@@ -280,8 +280,8 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
                     settled[i] = True
                     T0[i] = t_usec
                     continue
-            _reference(i, k, refs, which, XE, OFF, sensed, ref)
             if not settling:
+                _reference(i, k, refs, which, XE, OFF, sensed, ref)
                 apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
                 for j in range(NX):
                     if sensed:
