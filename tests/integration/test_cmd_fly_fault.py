@@ -299,25 +299,34 @@ def test_fault_inject_both_routes_clear_and_watch_in_hover(tmp_path):
         assert "SYS_FAILURE_EN = 0" in r.stderr.splitlines()[-1]
 
 
-def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarray, list[str]]:
-    """(vehicle time s, altitude m) of LOCAL_POSITION_NED up to vehicle time until_s, and the
-    STATUSTEXTs seen meanwhile; bounded by wall_timeout_s; heartbeats sent."""
-    rows, texts = [], []
+def vehicle_reports(s, kinds: tuple[str, ...], until_s: float, texts: list[str], wall_timeout_s: float):
+    """Our vehicle's messages of `kinds` and LOCAL_POSITION_NED, up to and including the first
+    LOCAL_POSITION_NED at vehicle time >= until_s; the STATUSTEXTs meanwhile go to texts.
+    Bounded by wall_timeout_s; heartbeats sent, so the ground station stays alive (no GCS-loss
+    failsafe)."""
     deadline = time.monotonic() + wall_timeout_s
     beat = 0.0
     while time.monotonic() < deadline:
-        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
+        if time.monotonic() - beat > 0.5:
             s.heartbeat()
             beat = time.monotonic()
-        m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
+        m = s.recv([*kinds, "LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
         assert m is not None, "the vehicle stopped reporting"
         if m.get_type() == "STATUSTEXT":
             texts.append(m.text)
             continue
-        rows.append((m.time_boot_ms * 1e-3, -m.z))
-        if rows[-1][0] >= until_s:
-            return np.array(rows), texts
+        yield m
+        if m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms * 1e-3 >= until_s:
+            return
     raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+
+
+def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarray, list[str]]:
+    """(vehicle time s, altitude m) of LOCAL_POSITION_NED up to vehicle time until_s, and the
+    STATUSTEXTs seen meanwhile (vehicle_reports)."""
+    texts: list[str] = []
+    rows = [(m.time_boot_ms * 1e-3, -m.z) for m in vehicle_reports(s, (), until_s, texts, wall_timeout_s)]
+    return np.array(rows), texts
 
 
 def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
@@ -352,26 +361,14 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
 
 def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[list, list[str]]:
     """(vehicle time s, flags, pos_horiz_accuracy) of ESTIMATOR_STATUS up to vehicle time until_s
-    (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs; bounded; heartbeats sent."""
+    (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs (vehicle_reports)."""
     rows, texts, t = [], [], None
-    deadline = time.monotonic() + wall_timeout_s
-    beat = 0.0
-    while time.monotonic() < deadline:
-        if time.monotonic() - beat > 0.5:           # the ground station stays alive (no GCS-loss failsafe)
-            s.heartbeat()
-            beat = time.monotonic()
-        m = s.recv(["ESTIMATOR_STATUS", "LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
-        assert m is not None, "the vehicle stopped reporting"
-        kind = m.get_type()
-        if kind == "STATUSTEXT":
-            texts.append(m.text)
-        elif kind == "LOCAL_POSITION_NED":
+    for m in vehicle_reports(s, ("ESTIMATOR_STATUS",), until_s, texts, wall_timeout_s):
+        if m.get_type() == "LOCAL_POSITION_NED":
             t = m.time_boot_ms * 1e-3
-            if t >= until_s:
-                return rows, texts
         elif t is not None:
             rows.append((t, m.flags, m.pos_horiz_accuracy))
-    raise AssertionError(f"vehicle time did not reach {until_s} s within {wall_timeout_s} s")
+    return rows, texts
 
 
 def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path):
