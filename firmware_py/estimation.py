@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from firmware_py.core.estimator import Estimator, reason_text
+from firmware_py.core import estimator_state
+from firmware_py.core.estimator import Estimator
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import X_PSI
 from firmware_py.frames import wrap_pi
@@ -29,7 +30,6 @@ class StateEstimation:
         self.ekf = Estimator(config)
         self._gps: list[tuple] = []
         self.x: np.ndarray | None = None
-        self._why: int | None = None              # ekf_converged after the last step
 
     def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
         """A fix that has just arrived (HIL_GPS), fused with the next IMU sample."""
@@ -45,10 +45,9 @@ class StateEstimation:
                  pressure_alt_m if fields & FIELDS_PRESSURE_ALT else None, fixes[0] if fixes else None)
         for fix in fixes[1:]:
             ekf.fuse_gps(t, *fix)
-        self._why = ekf.why if len(fixes) <= 1 else None
         if not ekf.aligned:
             return None
-        x = ekf.last_x if self._why is not None else ekf.x()
+        x = ekf.last_x if ekf.why >= 0 else ekf.x()
         if self.x is not None:                    # yaw continued from the last estimate
             x[X_PSI] = self.x[X_PSI] + wrap_pi(x[X_PSI] - self.x[X_PSI])
         self.x = x
@@ -58,8 +57,6 @@ class StateEstimation:
         """(True, '') when the estimate is fit to fly on, else (False, why): the pre-arm check."""
         if not self.ekf.aligned:
             return False, "estimator not aligned (no magnetometer sample yet)"
-        if self._why is not None:                 # as the last step left it
-            return self._why == 0, reason_text(self._why)
         return self.ekf.converged()
 
     @property
@@ -75,7 +72,7 @@ class StateEstimation:
         estimator's clock: the last *accepted* sample of each sensor (t_imu, t_gps, t_baro,
         t_mag; NaN never), the last GPS fused (t_gps_fused, NaN never) and the low-passed
         test ratios (trf_*, what the convergence check reads)."""
-        from firmware_py.core import estimator_state as s
+        s = estimator_state
         st = self.ekf.state.st[0]
         return {"t_imu": float(st[s.S_T_IMU]), "t_gps": float(st[s.S_T_GPS]), "t_baro": float(st[s.S_T_BARO]),
                 "t_mag": float(st[s.S_T_MAG]), "t_gps_fused": float(st[s.S_T_GPS_FUSED]),

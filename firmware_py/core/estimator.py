@@ -1022,12 +1022,13 @@ class Estimator:
         self._status = np.empty(NST)
         self._imu, self._gps, self._mag = np.zeros(NIMU), np.zeros(NGPS), np.zeros(3)
         self._new = np.zeros(NNEW, dtype=np.bool_)
-        self.why = -1                           # ekf_converged after the last step (-1: none yet)
+        self.why = -1                           # ekf_converged after the last step (-1: none since)
 
     def step(self, t: float, gyro, accel, mag=None, baro_alt: float | None = None, gps=None) -> int:
         """One IMU period in one compiled call: predict, then the magnetometer sample, the
         barometer altitude and the GPS fix (pos, vel, eph, epv, sacc) given, in that order.
-        Returns ekf_converged's bits (0: fit to fly); `x()`'s estimate is then `last_x`."""
+        Returns ekf_converged's bits (0: fit to fly), kept in `why` until another call changes
+        the state; `x()`'s estimate is then `last_x`."""
         imu, g, m, new = self._imu, self._gps, self._mag, self._new
         imu[IMU_GYRO:IMU_GYRO + 3] = gyro
         imu[IMU_ACCEL:IMU_ACCEL + 3] = accel
@@ -1049,20 +1050,25 @@ class Estimator:
         return self._x.copy()
 
     def predict(self, t: float, gyro, accel) -> int:
+        self.why = -1                           # the state changes: `step`'s outputs are stale
         return int(_predict(self._es, self.ecp, float(t), _vec(gyro, 3), _vec(accel, 3), self._scr))
 
     def fuse_gps(self, t: float, pos, vel, eph: float, epv: float, sacc: float = 0.0) -> int:
+        self.why = -1
         return int(_fuse_gps(self._es, self.ecp, float(t), _vec(pos, 3), _vec(vel, 3), float(eph),
                              float(epv), float(sacc), self._scr))
 
     def fuse_baro(self, t: float, alt: float) -> int:
+        self.why = -1
         return int(_fuse_baro(self._es, self.ecp, float(t), float(alt), self._scr))
 
     def fuse_mag(self, t: float, mag) -> int:
+        self.why = -1
         return int(_fuse_mag(self._es, self.ecp, float(t), _vec(mag, 3), self._scr))
 
     def initialize(self, t: float, q, p, v) -> None:
         """Start from a known state (no alignment, no first-fix reset), at the configured stds."""
+        self.why = -1
         _init_state(self._es, self.ecp, float(t), _vec(q, 4), _vec(p, 3), _vec(v, 3))
 
     def x(self) -> np.ndarray:
@@ -1071,8 +1077,9 @@ class Estimator:
         return self._x.copy()
 
     def converged(self) -> tuple[bool, str]:
-        """(True, '') when fit to fly, else (False, the reasons): the pre-arm check."""
-        why = int(_outputs(self._es, self.ecp, self._x, self._status))
+        """(True, '') when fit to fly, else (False, the reasons): the pre-arm check (as the last
+        `step` left it when nothing has changed the state since)."""
+        why = self.why if self.why >= 0 else int(_outputs(self._es, self.ecp, self._x, self._status))
         return why == 0, reason_text(why)
 
     def estimator_status(self) -> dict[str, float | int]:
