@@ -269,9 +269,16 @@ def end_times(procs: list[subprocess.Popen], t0: float, limit: float) -> list[fl
 
 
 def takeoff(s, altitude: float = 3.0) -> None:
-    """Arm and climb (NAV_TAKEOFF arms a disarmed vehicle), until above 1.5 m."""
+    """Arm and climb (NAV_TAKEOFF arms a disarmed vehicle), until above 1.5 m, heartbeating
+    at 5 Hz as a ground station does (a test with a short FS_GCS_TIMEOUT would otherwise see
+    the link-loss failsafe land it mid-climb on a slow machine, as CI once did)."""
     assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, altitude) == ACCEPTED
-    assert s.recv("LOCAL_POSITION_NED", timeout=20.0, cond=lambda m: -m.z > 1.5) is not None
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        s.heartbeat()
+        if s.recv("LOCAL_POSITION_NED", timeout=0.2, cond=lambda m: -m.z > 1.5) is not None:
+            return
+    raise AssertionError("not above 1.5 m within 20 s of NAV_TAKEOFF")
 
 
 def param_value(s, name: str):
