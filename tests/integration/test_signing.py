@@ -24,8 +24,15 @@ def _summary_refusals(log: str) -> dict:
     return out
 
 
-def _acked(s, number: int, timeout: float = 2.0) -> bool:
-    return s.recv("COMMAND_ACK", timeout=timeout, cond=lambda m: m.command == number) is not None
+def _acked(s, number: int) -> bool:
+    """Whether the vehicle acked command `number`, sent just before: a genuine probe sent after
+    it on the same port is handled after it (one socket, read in order), so its ack ends the
+    wait, where waiting out a timeout for a refusal cost seconds each."""
+    probe = aftc.MAV_CMD_REQUEST_MESSAGE
+    s.conn.mav.command_long_send(s.sysid, 1, probe, 0, aftc.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    seen = []
+    assert s.recv("COMMAND_ACK", timeout=5.0, cond=lambda m: seen.append(m.command) or m.command == probe), seen
+    return number in seen
 
 
 def test_signing_rules_on_real_sockets(tmp_path):
