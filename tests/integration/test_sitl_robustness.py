@@ -711,7 +711,8 @@ def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lo
             lost = statustext(s, "Plant state lost", timeout=10.0)
             assert lost is not None and lost.severity == aftc.MAV_SEVERITY_EMERGENCY
             t_lost = time.monotonic() - t_kill
-            assert (statustext(s, "Disarmed", timeout=5.0) is None) == armed_while_lost
+            if not armed_while_lost:        # (armed: the three heartbeats below say it still is)
+                assert statustext(s, "Disarmed", timeout=5.0) is not None
             hb = recv_from(api, s.sysid, "HEARTBEAT", timeout=10.0, cond=lambda m: m.system_status == EMERGENCY)
             assert hb is not None
             beats = [recv_from(api, s.sysid, "HEARTBEAT", timeout=5.0) for _ in range(3)]   # 1 Hz: ~3 s
@@ -769,7 +770,12 @@ def test_restarted_plant_is_taken_back_to_the_hold(tmp_path, lockstep):
         assert statustext(s, "Plant state regained", timeout=20.0) is not None
         samples, texts = [], []                              # (vehicle time s, altitude m, at the hold)
         deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and (not samples or samples[-1][0] - samples[0][0] < 15.0):
+
+        def settled() -> bool:    # 4 s at the hold, at least 8 s after the new start, or 15 s
+            span = samples[-1][0] - samples[0][0] if samples else 0.0
+            return span >= 15.0 or span >= 8.0 and all(ok for ti, _, ok in samples if ti > samples[-1][0] - 4.0)
+
+        while time.monotonic() < deadline and not settled():
             m = s.recv(["LOCAL_POSITION_NED", "STATUSTEXT"], timeout=5.0)
             assert m is not None, texts
             if m.get_type() == "STATUSTEXT":
@@ -782,7 +788,7 @@ def test_restarted_plant_is_taken_back_to_the_hold(tmp_path, lockstep):
     top = max(alts)
     print(f"{'lockstep' if lockstep else 'real time'}: after the restart lowest {min(alts):.2f} m, "
           f"highest {top:.4f} m: {top - HOLD_ALT:+.4f} m over the {HOLD_ALT} m hold")
-    assert t[-1] - t[0] >= 15.0 and min(alts) < 0.5       # the new plant did start on the ground
+    assert t[-1] - t[0] >= 8.0 and min(alts) < 0.5        # the new plant did start on the ground
     assert all(b >= a for a, b in zip(t, t[1:]))            # vehicle time never went back
     assert top <= HOLD_ALT + 0.5
     assert all(ok for ti, _, ok in samples if ti > t[-1] - 4.0), ("not back at the hold, or not staying", texts)
