@@ -41,10 +41,10 @@ def _configs(n: int, duration: float, log_hz: float, sensed: bool = False):
 
 def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dict:
     """Measure size n in this process (the child's side)."""
-    import numba
+    from firmware_py.core.jit import set_threads, threads as jit_threads
     from sim_bridge.runners.batch import simulate_batch
     if threads:
-        numba.set_num_threads(threads)
+        set_threads(threads)
     simulate_batch(_configs(2, 0.1, log_hz, sensed))             # load the compiled kernels
     base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     duration = min(100.0, max(20.0 if sensed else 1.0, round(PERIODS / n / 500.0, 1)))
@@ -63,7 +63,7 @@ def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dic
         settle_steps = sum(int(round(float(r.t_takeoff[0]) * 500)) for r in recs)
         del recs
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"n": n, "log_hz": log_hz, "threads": numba.get_num_threads(), "duration_s": duration,
+    return {"n": n, "log_hz": log_hz, "threads": min(n, jit_threads()), "duration_s": duration,
             "vehicle_steps_per_s": steps / best, "us_per_vehicle_step": best / steps * 1e6,
             "cpu_per_wall": cpu / best, "peak_rss_mib": peak_kib / 1024,
             "peak_over_base_mib": (peak_kib - base_kib) / 1024, "sensed": sensed,

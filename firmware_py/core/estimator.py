@@ -11,7 +11,7 @@ the current time and needs no output predictor.
 
 Written for N vehicles as (N, ...) arrays read with a vehicle index i, as the flight core
 (flight_core.py): the state is an `EkfState` (a tuple read by its ES_* constants, never by
-attribute or unpacking: numba's prange drops such writes, jit.py), every per-vehicle kernel is
+attribute or unpacking, as jit.py says why), every per-vehicle kernel is
 a `@kernel` inlined into its caller, and `Estimator` wraps one vehicle for Python.
 """
 from __future__ import annotations

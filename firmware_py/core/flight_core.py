@@ -62,7 +62,7 @@ class CoreState(NamedTuple):
 
 
 # Position of each array in a CoreState. A kernel reads them as cs[CS_INTEG], ..., never as
-# cs.integ or by unpacking: in a prange body numba drops writes made through those (jit.py).
+# cs.integ or by unpacking: in a prange body numba dropped writes made through those (jit.py).
 (CS_INTEG, CS_V_EST, CS_E, CS_X_PREV, CS_W_PREV, CS_STARTED, CS_F_FILT, CS_TIMERS, CS_ISOLATED,
  CS_FDI) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
                                          "f_filt", "timers", "isolated", "fdi"))

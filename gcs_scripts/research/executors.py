@@ -15,20 +15,20 @@ from gcs_scripts.cli.arg_types import positive_int
 
 def local_executor(workers: int | None = None, preload: tuple[str, ...] = ()) -> cf.Executor:
     """One process per core (or `workers`); tasks run numba single-threaded in them."""
-    # Not fork: forking a process whose numba kernels have started OpenMP threads aborts. A
-    # fork server that imported the simulator once starts each worker without re-importing it.
+    # A fork server that imported the simulator once starts each worker without re-importing
+    # it (and never forks a process that runs threads).
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(list(preload))
     return cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=ctx)
 
 
 def set_task_threads(numba_threads: int | None) -> None:
-    """A task's compiled loops on this many threads (None: leave numba's setting). 1 in a
-    worker: the workers fill the cores. numba's setting is per thread, and Dask runs tasks in
-    threads, so each task sets it."""
+    """A task's compiled loops on this many threads (None: leave the setting). 1 in a worker:
+    the workers fill the cores. The setting is per thread (jit.set_threads), and Dask runs
+    tasks in threads, so each task sets it."""
     if numba_threads is not None:
-        import numba
-        numba.set_num_threads(numba_threads)
+        from firmware_py.core.jit import set_threads
+        set_threads(numba_threads)
 
 
 def dask_executor(address: str, timeout_s: float = 20.0):

@@ -26,7 +26,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
-from numba import prange
 
 from firmware_py.core.estimator import (GPS_EPH, GPS_EPV, GPS_POS, GPS_SACC, GPS_VEL, IMU_ACCEL, IMU_GYRO, NEW_BARO,
                                         NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, ES_ST, EkfState, ekf_converged, ekf_output,
@@ -34,7 +33,7 @@ from firmware_py.core.estimator import (GPS_EPH, GPS_EPV, GPS_POS, GPS_SACC, GPS
 from firmware_py.core.estimator_state import NEC, S_ALIGNED
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
-from firmware_py.core.jit import big_kernel, kernel, parallel_loop
+from firmware_py.core.jit import big_kernel, kernel, on_threads, thread_loop
 from firmware_py.core.reference import NREF, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PSI, X_X, X_Y, X_Z
 from firmware_py.core.trajectories import make_trajectory
@@ -143,8 +142,8 @@ def _sense(i, t_usec, X, F_SPEC, coef, sst, sout, snrm, scur, es, ecp, xe, io, s
     """Vehicle i's sensors sampled at t_usec and its estimator's period on them (the
     autopilot's order, estimation.py): xe[i] <- the estimate, its yaw continued. Returns
     ekf_converged (0: fit to fly), or -1 if the normals ran out (a bug of the chunk's bound).
-    Called, not inlined: inlined into `_fly`'s prange body it made numba's parallel passes
-    take ~9 minutes to compile the loop instead of ~1."""
+    Called, not inlined: one compiled function, where inlined into `_fly` it grew the
+    loop's compile by minutes."""
     cur = sensors.sensor_step(t_usec, X[i], F_SPEC[i], coef[i], sst[i], sout[i], snrm[i], scur[i])
     if cur < 0:
         return -1
@@ -178,7 +177,7 @@ def _plant_period(i, t_usec, dt, X, W, W_cmd, faults, status, six_dof, windy, S,
                   wcoef, wgusts, wst, wnrm, wcur, physics, pscr, sscr):
     """Vehicle i's physics over one period from t_usec: the gust at t_usec, then the rigid
     body (or the paper's model) with the rotor commands W_cmd[i]. The world's arrays come one
-    by one, unpacked before the prange (jit.py)."""
+    by one, as `_fly` unpacked them."""
     EFF, STUCK, STUCK_W = faults
     if six_dof:
         if windy:
@@ -212,7 +211,7 @@ def _reference(i, k, refs, which, XE, OFF, sensed, ref):
 def _log_row(i, li, log_x, log_ref, log_wc, log_w, log_d, log_eff, log_xe, X, ref, W_cmd, W, diag, EFF, x_est):
     """Vehicle i's sample li: truth, reference, commands, rotors, diagnostics, effectiveness,
     and the estimate it flew on (when the log has room for one). The log's arrays come one
-    by one, unpacked before the prange: unpacked here, inside it, their writes were dropped."""
+    by one, as `_fly` unpacked them."""
     log_x[i, li] = X[i]
     log_ref[i, li] = ref
     log_wc[i, li] = W_cmd[i]
@@ -223,12 +222,11 @@ def _log_row(i, li, log_x, log_ref, log_wc, log_w, log_d, log_eff, log_xe, X, re
         log_xe[i, li] = x_est
 
 
-@parallel_loop
-def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs, world, sensing):
-    """Periods k0..k1-1 of every vehicle still flying; vehicle i stops at its failure.
-
-    The arrays come in tuples, unpacked here, outside the prange (jit.py), as simulate_batch
-    builds them: span (k0, k1, steps, every, dt, settling); plant (X, W, W_cmd, status); core
+@thread_loop
+def _fly(lo, hi, span, refs, which, plant, core, cs, faults, draws, limits, outcome, logs, world, sensing):
+    """Periods k0..k1-1 of vehicles lo..hi-1 still flying; vehicle i stops at its failure.
+    Without the GIL: `on_threads` runs it on the cores, a share of the vehicles on each (jit.py).
+    The arrays come in tuples, as simulate_batch builds them: span (k0, k1, steps, every, dt, settling); plant (X, W, W_cmd, status); core
     (CP, af, poly, diag); cs the CoreState; faults FaultSchedule.arrays; draws (noise, std);
     limits (substeps, crash_speed, crash_angle, diverge_angle, diverge_pos); outcome (alive,
     k_end, why); logs (x, ref, w_cmd, w, diag, eff, x_est); world _WorldArrays.arrays();
@@ -250,9 +248,8 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
     sensed, T0, settled, scoef, sst, sout, snrm, scur, es, ECP, XE, OFF = sensing
     physics = (dt, substeps, crash_speed, crash_angle)
     dt_usec = round(dt * 1e6)
-    n = X.shape[0]
     noisy = noise.shape[0] > 0
-    for i in prange(n):
+    for i in range(lo, hi):
         cscr = scratch()
         pscr = dynamics.scratch()
         sscr = rigid_body.scratch6()
@@ -260,26 +257,22 @@ def _fly(span, refs, which, plant, core, cs, faults, draws, limits, outcome, log
         io = (np.zeros(NIMU), np.zeros(NGPS), np.zeros(3), np.zeros(NNEW, dtype=np.bool_))
         xm = np.empty(NX)
         ref = np.empty(NREF)
-        # One call site per kernel: an inlined kernel is compiled again at each (jit.py). A write
-        # to a bundle's array must be read after it in the body, or numba drops it (jit.py):
-        # the loop's first test reads alive and settled, so a vehicle stops by `continue`.
         for k in range(k0, k1):
             if not alive[i] or (settling and settled[i]):
                 break
             t = k * dt
             t_usec = k * dt_usec if settling else T0[i] + k * dt_usec
             if sensed and (settling or k > 0):
-                # an int64 index: prange's is unsigned in the gufunc, which would compile _sense twice
-                code = _sense(np.int64(i), t_usec, X, F_SPEC, scoef, sst, sout, snrm, scur, es, ECP, XE, io, escr)
+                code = _sense(i, t_usec, X, F_SPEC, scoef, sst, sout, snrm, scur, es, ECP, XE, io, escr)
                 if code < 0:
                     alive[i] = False
                     k_end[i] = k
                     why[i] = FAIL_NOT_SETTLED
-                    continue              # not break: the loop's test reads the writes (below)
+                    break
                 if settling and code == 0:
                     settled[i] = True
                     T0[i] = t_usec
-                    continue
+                    break
             if not settling:
                 _reference(i, k, refs, which, XE, OFF, sensed, ref)
                 apply_due(i, t, W, f_onset, f_motor, f_stuck, f_eff, f_count, f_next, EFF, STUCK, STUCK_W)
@@ -374,7 +367,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     if sensed:                  # on the ground until each estimator has converged
         settle_steps = int(round(SETTLE_MAX_S * base.control_hz))
         for k0 in range(0, settle_steps, chunk):
-            _fly((k0, min(settle_steps, k0 + chunk), steps, every, dt, True), refs, which, *bundles, no_noise,
+            on_threads(_fly, n, (k0, min(settle_steps, k0 + chunk), steps, every, dt, True), refs, which, *bundles, no_noise,
                  limits, outcome, tuple(log), world.arrays(), sensing.arrays())
             if sensing.settled[alive].all():
                 break
@@ -390,7 +383,7 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             noise = np.zeros((n, k1 - k0, NX))
             for i in noisy:
                 noise[i] = rngs[i].standard_normal((k1 - k0, NX))
-        _fly((k0, k1, steps, every, dt, False), refs, which, *bundles, (noise, std), limits,
+        on_threads(_fly, n, (k0, k1, steps, every, dt, False), refs, which, *bundles, (noise, std), limits,
              outcome, tuple(log), world.arrays(), sensing.arrays())
         if progress:
             progress(k1 * dt, int(alive.sum()))

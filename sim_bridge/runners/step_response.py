@@ -5,18 +5,17 @@ z = +1 m and phi = theta = psi = 0.3 rad, all starting at t = 1 s. Returns the
 error series per channel, from which eq (45)'s fitness is computed.
 
 One code path: `step_responses` flies N vehicles, each with its own packed core
-vector (N, NCP), in one compiled kernel (prange over vehicles, the time loop inside
-each); `step_response` is a batch of one.
+vector (N, NCP), in one compiled kernel (shares of the vehicles on threads, the time loop
+inside each); `step_response` is a batch of one.
 """
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate
 from firmware_py.core.config import CoreConfig
-from firmware_py.core.jit import parallel_loop
+from firmware_py.core.jit import on_threads, thread_loop
 from firmware_py.core.smc import smc_controls
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_Z
 from sim_bridge.plant import dynamics
@@ -26,16 +25,14 @@ HOVER_Z = 5.0
 CRASH_SPEED, CRASH_ANGLE = 3.0, 1.5
 
 
-@parallel_loop
-def _fly(CP, af, hover_w, n, dt, t_step, amp, substeps, plant, out):
-    """Each vehicle i flies its whole step response; out[i, k] = (z, phi, theta, psi) at step k.
-
-    plant = (X, W, Wc, EFF, STUCK, STUCK_W, STATUS), (N, ...) arrays unpacked here, outside the
-    prange (jit.py); each vehicle works on its own rows and scratch.
-    """
+@thread_loop
+def _fly(lo, hi, CP, af, hover_w, n, dt, t_step, amp, substeps, plant, out):
+    """Each vehicle i in lo..hi-1 flies its whole step response; out[i, k] = (z, phi, theta,
+    psi) at step k. plant = (X, W, Wc, EFF, STUCK, STUCK_W, STATUS), (N, ...) arrays; each
+    vehicle works on its own rows and scratch, so shares of them run on threads (jit.py)."""
     X, W, Wc, EFF, STUCK, STUCK_W, STATUS = plant
     physics = (dt, substeps, CRASH_SPEED, CRASH_ANGLE)
-    for i in prange(CP.shape[0]):
+    for i in range(lo, hi):
         cp = CP[i]
         pscr = dynamics.scratch()
         X[i, :] = 0.0
@@ -83,7 +80,7 @@ def step_responses(cps: np.ndarray, airframe: Airframe, duration_s: float = 5.0,
     if nv:
         plant = (np.zeros((nv, NX)), np.zeros((nv, 4)), np.zeros((nv, 4)), np.ones((nv, 4)),
                  np.zeros((nv, 4), np.bool_), np.zeros((nv, 4)), np.zeros(nv, np.int64))
-        _fly(cps, airframe.vector(), airframe.hover_omega, n, dt, t_step, amp, int(substeps), plant, out)
+        on_threads(_fly, nv, cps, airframe.vector(), airframe.hover_omega, n, dt, t_step, amp, int(substeps), plant, out)
     return t, ref, out
 
 
