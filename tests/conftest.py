@@ -22,23 +22,23 @@ from firmware_py.core.config import CoreConfig, load_gains
 _INTEGRATION = Path(__file__).parent / "integration"
 _ROOT = Path(__file__).resolve().parents[1]
 
-# The two loops that take longest to compile on a fresh clone (numba, 1-2 min each): the batch
-# simulator's parallel loop and the batch estimator. Compiled in a process of their own on the
-# machine's other core while the first tests run, the first is in the cache (firmware_py/core/jit.py)
-# by the time its tests come (measured: the cold suite 720 s -> 508 s); with a warm cache the
+# The loops that take longest to compile on a fresh clone (numba): the batch simulator's loop
+# (~70 s), the batch estimator and the autopilot's one-call estimator (~30 s). Compiled in a
+# process of their own on the machine's other core while the first tests run, they are in the
+# cache (firmware_py/core/jit.py) by the time most of their tests come; with a warm cache the
 # process only loads them. It never fails a test: a test that comes first compiles for itself.
-# (Running the estimator and batch tests last of the unit tests, to give it time for both,
-# measured worse: 531 s.)
+# The batch loop goes first: offline.simulate flies trajectories on it, and unit tests call that
+# from the start, where the estimator's own tests compile the estimator in the main process anyway.
 _WARM_UP = """
 import sys
 from pathlib import Path
 import numpy as np
-from firmware_py.core.estimator import Estimator
-Estimator().step(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, (np.zeros(3), np.zeros(3), 1.0, 1.0, 0.0))
-Path(sys.argv[1]).write_text("estimator")
 from sim_bridge.runners.batch import simulate_batch
 from sim_bridge.runners.offline import SimConfig
 simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
+from firmware_py.core.estimator import Estimator
+Estimator().step(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, (np.zeros(3), np.zeros(3), 1.0, 1.0, 0.0))
+Path(sys.argv[1]).write_text("estimator")
 from firmware_py.core.estimator import NGPS, NIMU, NNEW, EkfState, ekf_batch_step
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import NX
@@ -46,10 +46,10 @@ ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np
                np.zeros((1, NGPS)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, NNEW), dtype=np.bool_),
                np.zeros((1, NX)))
 """
-# The autopilot's one-call estimator (Estimator.step, ~1 min cold) goes first: a process on
-# realistic sensors compiles it when its first HIL_SENSOR comes, longer than a test waits
-# for state, so those tests wait for the warm-up's marker first (sitl.estimator_compiled,
-# which finds it through AFTC_WARM_UP = "marker:pid").
+# A process on realistic sensors compiles the autopilot's estimator (Estimator.step) when its
+# first HIL_SENSOR comes, if no one has yet: longer than a test waits for state, so those tests
+# wait for the warm-up's marker first (sitl.estimator_compiled, which finds it through
+# AFTC_WARM_UP = "marker:pid").
 _MARKER = Path(tempfile.gettempdir()) / f"aftc-warm-up-{os.getpid()}"
 
 
