@@ -49,7 +49,7 @@ def sim_config_from(args):
     from firmware_py.airframe import load_airframe
     from firmware_py.core.config import CoreConfig, load_gains
     from sim_bridge.plant import world
-    from sim_bridge.runners.offline import SimConfig
+    from sim_bridge.runners.flight import SimConfig
 
     if args.motor_tau < 0:
         raise UserError("--motor-tau must be >= 0")
@@ -69,10 +69,10 @@ def sim_config_from(args):
 
 
 def cmd_simulate(args) -> int:
+    cfg = sim_config_from(args)                  # checked before the simulator's imports
     from gcs_scripts.logs.metrics import clean_json, record_summary
     from sim_bridge.runners.offline import simulate
 
-    cfg = sim_config_from(args)
     rec = simulate(cfg)
     summary = clean_json(record_summary(rec))
     text = json.dumps(summary, indent=2)

@@ -83,8 +83,6 @@ def _mission(name: str):
 
 
 def run(args) -> int:
-    from gcs_scripts.sitl.run import Scenario, run_scenario
-
     if not 1 <= args.instances <= 16:
         raise UserError("--instances must be within 1..16")
     if not 0 <= args.first_instance <= ports.MAX_INSTANCE - args.instances:
@@ -124,6 +122,7 @@ def run(args) -> int:
     if args.no_script:
         return _interactive(args, lockstep, speedup, params, out, the_world)
     items, start, mission_params = _mission(args.mission)
+    from gcs_scripts.sitl.run import Scenario, run_scenario      # after the checks: a mistake costs no import
     faults = tuple(tuple(f for i, f in args.fault if i is None or i == k) for k in range(args.instances))
     sc = Scenario(mission=items, mission_name=args.mission, start=start, faults=faults,
                   params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,

@@ -28,7 +28,6 @@ from firmware_py.core.config import C0, K0, CoreConfig, SmcGains
 from firmware_py.files import write_atomic
 from gcs_scripts.research import esa
 from gcs_scripts.research.executors import set_task_threads
-from sim_bridge.runners.step_response import fitness as step_fitness, step_responses
 
 CHANNELS = ("z", "phi", "theta", "psi")
 PAPER_ENVIRONMENTS = (
@@ -57,8 +56,9 @@ def flights_fitness(cps: np.ndarray, airframe, settings: StepSettings,
     batch, in this process or as a task on an executor's worker."""
     set_task_threads(numba_threads)
     s = settings
+    from sim_bridge.runners.step_response import fitness, step_responses   # the kernels: only when flown
     t, ref, out = step_responses(cps, airframe, s.duration_s, s.t_step, s.control_hz, s.substeps)
-    return step_fitness(t, ref, out)
+    return fitness(t, ref, out)
 
 
 class StepObjective:
