@@ -149,35 +149,37 @@ def _follow(sc: Scenario, conn, v: VehicleProcesses, result: VehicleResult, prog
     flying = True
     deadline = t_wall0 + sc.wall_timeout_s
     t_sim = 0.0
-    while time.monotonic() < deadline:
-        if not v.alive():
-            raise ScenarioError(early_failure(v) or f"vehicle {sysid}: a process stopped")
-        m = conn.recv_match(type=["MISSION_CURRENT", "HEARTBEAT", "STATUSTEXT", "AFTC_FAULT_STATUS",
-                                  "AFTC_PLANT_TRUTH"], blocking=True, timeout=0.5)
-        if m is None or m.get_srcSystem() != sysid:
-            continue
-        kind = m.get_type()
-        if kind == "AFTC_FAULT_STATUS":
-            t_sim = m.time_usec * 1e-6
-            progress[v.instance] = (progress.get(v.instance, (0, 0, 0.0))[:2]) + (t_sim,)
-        elif kind == "MISSION_CURRENT":
-            progress[v.instance] = (m.seq, m.total, t_sim)
-        elif kind == "STATUSTEXT":
-            if m.text:                       # the earlier chunks of a long text come emptied
-                result.texts.append((t_sim, m.text))
-            if m.text.startswith("Mission finished"):
-                flying = False
-        elif kind == "AFTC_PLANT_TRUTH" and m.status == 2:
-            raise ScenarioError(f"vehicle {sysid}: crashed at t = {t_sim:.1f} s")
-        elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
-            if not m.base_mode & aftc.MAV_MODE_FLAG_SAFETY_ARMED and t_sim > 1.0:
-                flying = False                   # landed and disarmed itself
-        if not flying or t_sim >= sc.max_sim_s:
-            result.ok, result.sim_time_s = True, t_sim
-            result.wall_s = time.monotonic() - t_wall0
-            result.reason = "mission finished" if not flying else f"stopped at {sc.max_sim_s:g} s"
-            return
-    raise ScenarioError(f"vehicle {sysid}: not finished after {sc.wall_timeout_s:.0f} s of wall time")
+    try:                                     # a failure's line keeps how far the flight got
+        while time.monotonic() < deadline:
+            if not v.alive():
+                raise ScenarioError(early_failure(v) or f"vehicle {sysid}: a process stopped")
+            m = conn.recv_match(type=["MISSION_CURRENT", "HEARTBEAT", "STATUSTEXT", "AFTC_FAULT_STATUS",
+                                      "AFTC_PLANT_TRUTH"], blocking=True, timeout=0.5)
+            if m is None or m.get_srcSystem() != sysid:
+                continue
+            kind = m.get_type()
+            if kind == "AFTC_FAULT_STATUS":
+                t_sim = m.time_usec * 1e-6
+                progress[v.instance] = (progress.get(v.instance, (0, 0, 0.0))[:2]) + (t_sim,)
+            elif kind == "MISSION_CURRENT":
+                progress[v.instance] = (m.seq, m.total, t_sim)
+            elif kind == "STATUSTEXT":
+                if m.text:                       # the earlier chunks of a long text come emptied
+                    result.texts.append((t_sim, m.text))
+                if m.text.startswith("Mission finished"):
+                    flying = False
+            elif kind == "AFTC_PLANT_TRUTH" and m.status == 2:
+                raise ScenarioError(f"vehicle {sysid}: crashed at t = {t_sim:.1f} s")
+            elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+                if not m.base_mode & aftc.MAV_MODE_FLAG_SAFETY_ARMED and t_sim > 1.0:
+                    flying = False                   # landed and disarmed itself
+            if not flying or t_sim >= sc.max_sim_s:
+                result.ok = True
+                result.reason = "mission finished" if not flying else f"stopped at {sc.max_sim_s:g} s"
+                return
+        raise ScenarioError(f"vehicle {sysid}: not finished after {sc.wall_timeout_s:.0f} s of wall time")
+    finally:
+        result.sim_time_s, result.wall_s = t_sim, time.monotonic() - t_wall0
 
 
 def _progress_line(progress: dict, n: int) -> str:

@@ -49,6 +49,7 @@ SIGNAL_INSTANCE = 66                 # 66, 67, 68
 MAVPROXY_INSTANCE = 69               # on free ports; only its system id comes from it
 UNFLYABLE_INSTANCE = 70
 RT_INSTANCE = 71
+CRASH_INSTANCE = 72
 
 
 # What the `aftc` console script runs (as `python -m gcs_scripts` does).
@@ -342,6 +343,25 @@ def test_a_port_in_use_is_a_clear_failure(tmp_path, base, needle):
     assert wall < 30
     assert no_strays([PORT_INSTANCE]) == []
     assert "FAILED" in (tmp_path / "out" / "report.md").read_text()
+
+
+@pytest.mark.timeout(120)
+def test_a_crash_keeps_how_far_the_flight_got(tmp_path):
+    """Motor 1 off at 4 s in a 3 m hold (the paper's plant; no recovery for a total loss yet):
+    the vehicle crashes, and its line still gives the simulated time it got to and the wall
+    time it took, where they once read 0.0 s in 0.0 s."""
+    path = tmp_path / "hold.txt"
+    write_mission(path, short_mission(hold_s=20.0, up=3.0))
+    r = run_aftc("sitl", "--first-instance", str(CRASH_INSTANCE), "--mission", str(path),
+                 "--fault", "1:1.0@4:off", "--plant", "paper", "--out", str(tmp_path / "out"))
+    assert r.returncode == 1 and "Traceback" not in r.stderr + r.stdout, (r.stdout, r.stderr)
+    sysid = ports.sysid_of(CRASH_INSTANCE)
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith(f"vehicle {sysid}: FAILED"))
+    m = re.search(r"crashed at t = ([\d.]+) s\), ([\d.]+) s simulated in ([\d.]+) s", line)
+    assert m, line
+    t_crash, simulated, wall = map(float, m.groups())
+    assert 4.0 < t_crash < 15.0 and simulated == t_crash and wall > 0.0, line
+    assert no_strays([CRASH_INSTANCE]) == []
 
 
 @pytest.mark.timeout(120)
