@@ -17,6 +17,10 @@ clock would otherwise refuse what we send after a restart).
 """
 from __future__ import annotations
 
+from firmware_py.startup_signals import exit_quietly_on_sigterm
+
+exit_quietly_on_sigterm("aftc-autopilot", __name__)     # before the imports below (~1 s)
+
 import argparse
 import asyncio
 import gc

@@ -22,6 +22,10 @@ resolved once at start.
 """
 from __future__ import annotations
 
+from firmware_py.startup_signals import exit_quietly_on_sigterm
+
+exit_quietly_on_sigterm("aftc-sim", __name__)     # before the imports below (~1 s)
+
 import argparse
 import asyncio
 import logging

@@ -427,6 +427,27 @@ def test_bad_datagrams_on_every_port_during_a_lockstep_flight(tmp_path):
 SIGNAL_BOUND_S = 2.0
 
 
+@pytest.mark.parametrize("module,program", [("firmware_py.autopilot", "aftc-autopilot"),
+                                            ("sim_bridge.hil.sim_process", "aftc-sim")])
+def test_sigterm_during_start_up_is_one_line_and_status_0(tmp_path, module, program):
+    """SIGTERM at moments of the start-up (imports, kernel loading, the shell not yet
+    serving, serving): exit status 0 and one line on stderr, never a traceback. (Not within
+    the interpreter's own first ~0.1 s, before any line of ours runs: the default action.)"""
+    for k, delay in enumerate((0.3, 0.6, 1.0, 1.6)):
+        err = tmp_path / f"{k}.err"
+        with err.open("w") as f:
+            proc = subprocess.Popen([sys.executable, "-m", module, "--instance", "41", "--lockstep",
+                                     *(("--data-dir", str(tmp_path / f"d{k}")) if program == "aftc-autopilot" else ())],
+                                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=f)
+            time.sleep(delay)
+            proc.send_signal(signal.SIGTERM)
+            code = proc.wait(timeout=20)
+        text = err.read_text()
+        lines = text.strip().splitlines()
+        assert code == 0 and "Traceback" not in text and len(lines) == 1, (delay, code, text)
+        assert lines[0].startswith(f"{program}: "), (delay, text)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signals_end_each_process_cleanly_idle_and_in_flight(tmp_path, sig):
     params = tmp_path / "ap0" / "params.json"
