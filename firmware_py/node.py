@@ -40,7 +40,7 @@ from firmware_py.airframe import Airframe
 from firmware_py.commander import Commander
 from firmware_py.core.state import X_PSI
 from firmware_py.frames import Home
-from firmware_py.mavlink import hil, modes, telemetry
+from firmware_py.mavlink import ftp, hil, modes, telemetry
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil_sensors import HilGps, decode_hil_gps, decode_hil_sensor
@@ -195,6 +195,10 @@ class AutopilotNode:
             return
         if kind == "SETUP_SIGNING":
             self._setup_signing(msg)
+            return
+        if kind == "FILE_TRANSFER_PROTOCOL":
+            if (reply := ftp.answer(msg)) is not None:
+                self._reply(reply)
             return
         if kind == "REQUEST_DATA_STREAM":
             self.streams.request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)

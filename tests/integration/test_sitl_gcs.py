@@ -232,3 +232,22 @@ def test_reposition_change_speed_and_return_to_launch(tmp_path):
         assert s.recv("STATUSTEXT", timeout=90, cond=lambda m: "Landing detected" in m.text) is not None
         home = s.recv("LOCAL_POSITION_NED")
         assert math.hypot(home.x, home.y) < 0.2 and abs(home.z) < 0.1
+
+
+def test_mavlink_ftp_is_answered_at_once_on_real_sockets(tmp_path):
+    """A ground station probing MAVLink FTP (MAVProxy, QGroundControl ask for parameter and
+    metadata files) hears its NAK or ACK within a second, not its own timeout."""
+    import struct
+    header = struct.Struct("<HBBBBBBI")
+    with sitl(tmp_path, with_sim=False) as s:
+        for seq, opcode, want in ((10, 4, aftc.MAV_FTP_OPCODE_NAK), (20, 2, aftc.MAV_FTP_OPCODE_ACK)):
+            path = b"@PARAM/param.pck"
+            body = header.pack(seq, 0, opcode, len(path), 0, 0, 0, 0) + path
+            t0 = time.monotonic()
+            s.conn.mav.file_transfer_protocol_send(0, s.sysid, 1, list(body.ljust(251, b"\0")))
+            m = s.recv("FILE_TRANSFER_PROTOCOL", timeout=5.0)
+            assert m is not None and time.monotonic() - t0 < 1.0
+            got = header.unpack_from(bytes(m.payload))
+            assert (got[0], got[2], got[4]) == (seq + 1, want, opcode), got
+            if want == aftc.MAV_FTP_OPCODE_NAK:
+                assert bytes(m.payload)[header.size] == aftc.MAV_FTP_ERR_FILENOTFOUND
