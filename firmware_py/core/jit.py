@@ -132,7 +132,7 @@ thread_loop = njit(cache=True, nogil=True, error_model="numpy")
 
 _local = threading.local()          # per thread, as a Dask worker runs its tasks in threads
 _pool_lock = threading.Lock()
-_pools: list[ThreadPoolExecutor] = []
+_pools: dict[int, ThreadPoolExecutor] = {}    # by size, never shut down: one in use stays valid
 
 
 def threads() -> int:
@@ -156,11 +156,9 @@ def on_threads(loop, n: int, *args) -> None:
         loop(0, n, *args)
         return
     with _pool_lock:
-        if not _pools or _pools[0]._max_workers < k:
-            if _pools:
-                _pools.pop().shutdown(wait=False)
-            _pools.append(ThreadPoolExecutor(max_workers=k, thread_name_prefix="aftc-loop"))
-        pool = _pools[0]
+        if k not in _pools:
+            _pools[k] = ThreadPoolExecutor(max_workers=k, thread_name_prefix="aftc-loop")
+        pool = _pools[k]
     bounds = [n * j // k for j in range(k + 1)]
     for f in [pool.submit(loop, bounds[j], bounds[j + 1], *args) for j in range(k)]:
         f.result()
