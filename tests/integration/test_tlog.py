@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import random
 import signal
 import socket
 import struct
@@ -408,7 +409,9 @@ def test_plot_command_refuses_what_is_not_a_log(tmp_path):
     empty = tmp_path / "empty.tlog"
     empty.write_bytes(b"")
     junk = tmp_path / "junk.tlog"
-    junk.write_bytes(os.urandom(4096))
+    # random bytes but no MAVLink start byte (0xFD v2, 0xFE v1): urandom's could hold a frame
+    # whose CRC checks by chance, which is then a log (seen once in CI-like runs)
+    junk.write_bytes(bytes(b for b in random.Random(4096).randbytes(4400) if b not in (0xFD, 0xFE))[:4096])
     text = tmp_path / "notes.tlog"
     text.write_text("not a log at all\n" * 20)
     for path, why in ((tmp_path / "missing.tlog", "no such file"), (empty, "not a MAVLink telemetry log"),
