@@ -151,9 +151,18 @@ def _rk4(s, w, eff, bp, wind, h, k1, k2, k3, k4, tmp):
     s[S_QZ] *= n
 
 
+GROUND_FRICTION = 0.5     # Coulomb coefficient of the legs on the ground: a slide brakes at 0.5 g
+GROUND_LEVEL_RATE = 10.0  # rad/s: a tilted body settles onto its legs this fast (6 deg in 10 ms)
+
+
 @kernel
-def _ground_contact6(s, w, eff, bp, crash_speed, crash_angle):
-    """Project s onto z >= 0 as dynamics._ground_contact does. Returns the plant status."""
+def _ground_contact6(s, w, eff, bp, crash_speed, crash_angle, h):
+    """Project s onto z >= 0 as dynamics._ground_contact does, but for the slide: a body
+    resting on its legs keeps its horizontal velocity less what friction (GROUND_FRICTION)
+    takes over the substep h, and settles level at GROUND_LEVEL_RATE, where the paper's model
+    stops and levels it at once (a 1 m/s skim stopped in one 1 ms substep is 100 g, a 6 deg
+    tilt levelled in one is 100 rad/s: beyond any IMU's range, so the estimator never saw
+    either). Returns the plant status."""
     if s[S_PZ] > 0.0:
         return AIRBORNE
     impact = -s[S_VZ]
@@ -167,19 +176,44 @@ def _ground_contact6(s, w, eff, bp, crash_speed, crash_angle):
     thrust = _rotor_sums(w, eff, bp)[0]
     r33 = rotation(s)[8]                                     # cos(phi) cos(theta)
     if thrust * r33 <= bp[BP_MG]:
-        # Resting on its legs: the ground holds it level and still (yaw kept).
-        s[S_VX] = 0.0
-        s[S_VY] = 0.0
+        # Resting on its legs: the ground holds it level (yaw kept), friction brakes its slide.
+        speed = math.hypot(s[S_VX], s[S_VY])
+        brake = GROUND_FRICTION * bp[BP_G] * h
+        keep = 0.0 if speed <= brake else 1.0 - brake / speed
+        s[S_VX] *= keep
+        s[S_VY] *= keep
         s[S_VZ] = 0.0
         s[S_WX] = 0.0
         s[S_WY] = 0.0
         s[S_WZ] = 0.0
-        s[S_QW] = math.cos(0.5 * psi)
-        s[S_QX] = 0.0
-        s[S_QY] = 0.0
-        s[S_QZ] = math.sin(0.5 * psi)
+        _level_toward(s, psi, GROUND_LEVEL_RATE * h)
         return LANDED
     return AIRBORNE
+
+
+@kernel
+def _level_toward(s, psi, most):
+    """Rotate s's attitude toward level at yaw psi by at most `most` rad (all the way when
+    nearer): q <- Exp(a) q with a along the rotation from q to the level quaternion."""
+    tw, tz = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    qw, qx, qy, qz = s[S_QW], s[S_QX], s[S_QY], s[S_QZ]
+    # d = t conj(q): the world-frame rotation from q to t
+    dw = tw * qw + tz * qz
+    dx = -tw * qx + tz * qy
+    dy = -tw * qy - tz * qx
+    dz = -tw * qz + tz * qw
+    if dw < 0.0:
+        dw, dx, dy, dz = -dw, -dx, -dy, -dz
+    half = math.atan2(math.sqrt(dx * dx + dy * dy + dz * dz), dw)
+    if 2.0 * half <= most:
+        s[S_QW], s[S_QX], s[S_QY], s[S_QZ] = tw, 0.0, 0.0, tz
+        return
+    f = math.sin(0.5 * most) / math.sin(half)          # d^(most / angle): the same axis, less angle
+    ew, ex, ey, ez = math.cos(0.5 * most), f * dx, f * dy, f * dz
+    s[S_QW] = ew * qw - ex * qx - ey * qy - ez * qz
+    s[S_QX] = ew * qx + ex * qw + ey * qz - ez * qy
+    s[S_QY] = ew * qy - ex * qz + ey * qw + ez * qx
+    s[S_QZ] = ew * qz + ex * qy - ey * qx + ez * qw
 
 
 @kernel
@@ -212,6 +246,8 @@ def step6_vehicle(i, S, W, W_cmd, faults, status, bp, WIND, F_SPEC, physics, scr
     for j in range(4):
         tau = bp[BP_TAU0 + j]
         alpha[j] = math.exp(-h / tau) if tau > 0.0 else 0.0
+    v0x, v0y, v0z = S[i, S_VX], S[i, S_VY], S[i, S_VZ]
+    gx, gy, gz = 0.0, 0.0, 0.0              # velocity the ground's contact changed this period (world)
     for _ in range(substeps):
         dh = 0.0
         for j in range(4):
@@ -225,16 +261,26 @@ def step6_vehicle(i, S, W, W_cmd, faults, status, bp, WIND, F_SPEC, physics, scr
         if bp[BP_RXN] > 0.0:
             _rotor_reaction(S[i], dh, bp)
         _rk4(S[i], w, EFF[i], bp, WIND[i], h, k1, k2, k3, k4, tmp)
-        status[i] = _ground_contact6(S[i], w, EFF[i], bp, crash_speed, crash_angle)
+        vx, vy, vz = S[i, S_VX], S[i, S_VY], S[i, S_VZ]
+        status[i] = _ground_contact6(S[i], w, EFF[i], bp, crash_speed, crash_angle, h)
         if status[i] == CRASHED:
             break
+        gx, gy, gz = gx + S[i, S_VX] - vx, gy + S[i, S_VY] - vy, gz + S[i, S_VZ] - vz
     if status[i] == LANDED:
-        # Level and held by the ground: thrust + normal force carry the weight.
-        F_SPEC[i, 0] = 0.0
-        F_SPEC[i, 1] = 0.0
-        F_SPEC[i, 2] = bp[BP_G]
+        # Held by the ground: thrust + normal force carry the weight (g up, in the body frame),
+        # and the velocity change the ground made (a touchdown's impulse, friction braking a slide).
+        r = rotation(S[i])
+        for k in range(3):
+            F_SPEC[i, k] = r[6 + k] * bp[BP_G]
+        gx, gy, gz = S[i, S_VX] - v0x, S[i, S_VY] - v0y, S[i, S_VZ] - v0z
     else:
         specific_force(S[i], w, EFF[i], bp, WIND[i], F_SPEC[i])
+    if status[i] != CRASHED and (gx != 0.0 or gy != 0.0 or gz != 0.0):
+        # The ground's impulse is a contact force the accelerometer feels (the legs stopping
+        # a fall or a slide): its mean over the period, in the body frame.
+        r = rotation(S[i])
+        for k in range(3):
+            F_SPEC[i, k] += (r[k] * gx + r[3 + k] * gy + r[6 + k] * gz) / dt
 
 
 @vehicle_loop

@@ -40,7 +40,10 @@ ST_GQ = 24             # GQ_LEN fixes of GQ_ROW values: t (µs), position ENU (3
 GQ_LEN = 4
 GQ_ROW = 7
 GQ_T, GQ_POS, GQ_VEL = 0, 1, 4
-NST = ST_GQ + GQ_LEN * GQ_ROW
+ST_IMU_T = ST_GQ + GQ_LEN * GQ_ROW   # the last IMU sample's time, µs (-1: none yet)
+ST_IMU_R = ST_IMU_T + 1              # its attitude, body -> world, row-major (9): the gyro's mean rate
+NST = ST_IMU_R + 9
+MEAN_RATE_MAX_DT_US = 100_000        # a longer gap between IMU samples: the state's rates, not a mean
 
 # ---- output (one vector per vehicle; mag and baro hold their last sample between samples) ----
 O_GYRO = 0             # rad/s, body FLU (3)

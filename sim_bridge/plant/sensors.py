@@ -14,7 +14,11 @@ Noise models (PX4's Gazebo plugins; docs/world_models.md has the sources):
 Frames: the IMU and the magnetometer read in body FLU, GPS in ENU metres from home
 (sim_bridge converts to lat/lon with `firmware_py.frames.Home`); the HIL codec converts to
 FRD / NED. The accelerometer reads the specific force the caller gives (non-gravitational
-force / m, body FLU: +g up when resting level); the gyro the body rates of the state.
+force / m, body FLU: +g up when resting level); the gyro the mean body rate over the IMU
+period, Log(R_prev^T R) / dt from the state's attitudes, as an integrating IMU reports it (the
+state's own rates at the first sample): the ground's contact levels a resting body within a
+physics step (rigid_body._ground_contact6), a rotation the state's rates never show, and the
+mean reads it as a real gyro reads the landing gear's torque.
 
 Random numbers (rng.py, stream STREAM_SENSORS): at start gyro turn-on (x, y, z), accel
 turn-on (3), GPS error (3). Every step: gyro white (3), gyro bias walk (3), accel white (3),
@@ -47,6 +51,7 @@ from sim_bridge.plant.sensor_index import (
     MAX_NORMALS_PER_STEP, N_BARO, N_GPS, N_IMU, N_INIT, N_MAG, NCOEF, NOUT, NST, O_ACC, O_FIELDS,
     O_GPS_DUE, O_GPS_POS, O_GPS_T, O_GPS_VEL, O_GYRO, O_MAG, O_PALT_M, O_PRESS_HPA, O_TEMP_C,
     ST_ACC_B, ST_ACC_T0, ST_BARO_DRIFT, ST_GPS_B, ST_GQ, ST_GQ_COUNT, ST_GQ_HEAD, ST_GYRO_B, ST_GYRO_T0, ST_MAG_B,
+    ST_IMU_R, ST_IMU_T, MEAN_RATE_MAX_DT_US,
     ST_NEXT_BARO, ST_NEXT_GPS, ST_NEXT_MAG)
 
 # International Standard Atmosphere, troposphere (ICAO Doc 7488).
@@ -236,14 +241,57 @@ def sensor_init(t0_usec, coef, st, nrm, cur):
     st[ST_NEXT_MAG] = t0_usec
     st[ST_NEXT_BARO] = t0_usec
     st[ST_NEXT_GPS] = t0_usec
+    st[ST_IMU_T] = -1.0
     return cur + N_INIT
 
 
 @kernel
-def _imu(x, f_body, coef, st, out, nrm, cur):
-    out[O_GYRO] = x[X_P] + st[ST_GYRO_T0] + st[ST_GYRO_B] + coef[C_GYRO_STD] * nrm[cur]
-    out[O_GYRO + 1] = x[X_Q] + st[ST_GYRO_T0 + 1] + st[ST_GYRO_B + 1] + coef[C_GYRO_STD] * nrm[cur + 1]
-    out[O_GYRO + 2] = x[X_R] + st[ST_GYRO_T0 + 2] + st[ST_GYRO_B + 2] + coef[C_GYRO_STD] * nrm[cur + 2]
+def _rot_zyx(phi, theta, psi):
+    """R = Rz(psi) Ry(theta) Rx(phi), body -> world, as 9 values row by row."""
+    sph, cph = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    sps, cps = math.sin(psi), math.cos(psi)
+    return (cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph,
+            sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph,
+            -sth, cth * sph, cth * cph)
+
+
+@kernel
+def _rt_r(p, r, a, b):
+    """Element (a, b) of P^T R, P and R row-major 3x3 (p an array, r a 9-tuple)."""
+    return p[a] * r[b] + p[3 + a] * r[3 + b] + p[6 + a] * r[6 + b]
+
+
+@kernel
+def _mean_rates(t_usec, x, st):
+    """The body rates the gyro reads at t_usec: Log(R_prev^T R) / dt since the last sample,
+    or the state's rates (the first sample, a gap beyond MEAN_RATE_MAX_DT_US, time going
+    back). Keeps this sample's attitude and time for the next."""
+    r = _rot_zyx(x[X_PHI], x[X_THETA], x[X_PSI])
+    wx, wy, wz = x[X_P], x[X_Q], x[X_R]
+    dt_us = t_usec - st[ST_IMU_T]
+    if st[ST_IMU_T] >= 0.0 and 0.0 < dt_us <= MEAN_RATE_MAX_DT_US:
+        p = st[ST_IMU_R:ST_IMU_R + 9]                     # M = R_prev^T R, element (a, b):
+        sx = _rt_r(p, r, 2, 1) - _rt_r(p, r, 1, 2)          # (sx, sy, sz) = 2 sin(angle) axis
+        sy = _rt_r(p, r, 0, 2) - _rt_r(p, r, 2, 0)
+        sz = _rt_r(p, r, 1, 0) - _rt_r(p, r, 0, 1)
+        s = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
+        trace = _rt_r(p, r, 0, 0) + _rt_r(p, r, 1, 1) + _rt_r(p, r, 2, 2)
+        angle = math.atan2(s, 0.5 * (trace - 1.0))
+        f = (0.5 if s < 1e-12 else 0.5 * angle / s) / (dt_us * 1e-6)
+        wx, wy, wz = f * sx, f * sy, f * sz
+    st[ST_IMU_T] = t_usec
+    for k in range(9):
+        st[ST_IMU_R + k] = r[k]
+    return wx, wy, wz
+
+
+@kernel
+def _imu(t_usec, x, f_body, coef, st, out, nrm, cur):
+    wx, wy, wz = _mean_rates(t_usec, x, st)
+    out[O_GYRO] = wx + st[ST_GYRO_T0] + st[ST_GYRO_B] + coef[C_GYRO_STD] * nrm[cur]
+    out[O_GYRO + 1] = wy + st[ST_GYRO_T0 + 1] + st[ST_GYRO_B + 1] + coef[C_GYRO_STD] * nrm[cur + 1]
+    out[O_GYRO + 2] = wz + st[ST_GYRO_T0 + 2] + st[ST_GYRO_B + 2] + coef[C_GYRO_STD] * nrm[cur + 2]
     for k in range(3):
         st[ST_GYRO_B + k] = coef[C_GYRO_PHI] * st[ST_GYRO_B + k] + coef[C_GYRO_WALK] * nrm[cur + 3 + k]
         out[O_ACC + k] = f_body[k] + st[ST_ACC_T0 + k] + st[ST_ACC_B + k] + coef[C_ACC_STD] * nrm[cur + 6 + k]
@@ -342,7 +390,7 @@ def sensor_step(t_usec, x, f_body, coef, st, out, nrm, cur):
     if cur + N_IMU + N_MAG * int(mag) + N_BARO * int(baro) + N_GPS * int(gps) > nrm.shape[0]:
         return -1
     fields = FIELDS_IMU
-    cur = _imu(x, f_body, coef, st, out, nrm, cur)
+    cur = _imu(t_usec, x, f_body, coef, st, out, nrm, cur)
     if _due(t_usec, st, ST_NEXT_MAG, coef[C_MAG_PERIOD]):
         cur = _mag(x, coef, st, out, nrm, cur)
         fields |= FIELDS_MAG

@@ -436,3 +436,44 @@ def test_ground_impact_and_tilted_touchdown_crash():
         assert (flag[0] == dynamics.CRASHED) == crashed
         if not crashed:
             assert flag[0] == dynamics.LANDED and S[0, S_PZ] == 0.0
+
+
+def test_a_body_sliding_on_its_legs_is_braked_by_friction_and_the_accelerometer_feels_it():
+    """Motors off, resting level at 1 m/s east: Coulomb friction (GROUND_FRICTION 0.5) takes
+    0.5 g, so it stops after v / (0.5 g) = 0.204 s and 0.102 m, and F_SPEC reads -0.5 g on
+    body x (the paper's model stops it in one substep, a 100 g blow no IMU would read)."""
+    bp = BodyParams.from_airframe(AF).vector()
+    S = rb.body_state_of(_x12(X_VX=1.0))[None].copy()
+    W, W_cmd, faults, flag, WIND, F_SPEC = _plant_arrays()
+    flag[:] = dynamics.LANDED
+    for _ in range(100):                                 # 0.1 s
+        _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+    assert flag[0] == dynamics.LANDED
+    assert S[0, S_VX] == pytest.approx(1.0 - rb.GROUND_FRICTION * G * 0.1, abs=1e-4)   # and a little drag
+    np.testing.assert_allclose(F_SPEC[0], (-rb.GROUND_FRICTION * G, 0.0, G), atol=1e-3)
+    for _ in range(200):
+        _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+    assert S[0, S_VX] == 0.0
+    assert S[0, S_POS[0]] == pytest.approx(1.0 / (2 * rb.GROUND_FRICTION * G), abs=2e-3)
+    np.testing.assert_allclose(F_SPEC[0], (0.0, 0.0, G), atol=1e-12)
+
+
+def test_a_tilted_touchdown_settles_level_at_the_levelling_rate():
+    """0.1 rad of pitch at z = 0, falling at 0.2 m/s: it lands, and the legs level it at
+    GROUND_LEVEL_RATE (10 rad/s): 0.05 rad left after 5 ms, level (yaw kept) after 10 ms. The
+    touchdown's impulse is in F_SPEC: the 0.2 m/s stopped within the first 1 ms period."""
+    bp = BodyParams.from_airframe(AF).vector()
+    S = rb.body_state_of(_x12(X_THETA=0.1, X_VZ=-0.2, X_PSI=0.7))[None].copy()
+    W, W_cmd, faults, flag, WIND, F_SPEC = _plant_arrays()
+    _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+    assert flag[0] == dynamics.LANDED
+    assert F_SPEC[0, 2] > G + 0.15 / 1e-3                    # 0.2 m/s (less the fall) in 1 ms
+    for _ in range(4):
+        _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+    tilt = np.arccos(_rot(S[0, S_QUAT])[2, 2])
+    assert tilt == pytest.approx(0.1 - rb.GROUND_LEVEL_RATE * 5e-3, abs=2e-3)
+    for _ in range(6):
+        _step(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC)
+    x = rb.paper_state_of(S[0])
+    assert x[X_PHI] == 0.0 and x[X_THETA] == 0.0 and x[X_PSI] == pytest.approx(0.7, abs=1e-12)
+    np.testing.assert_allclose(F_SPEC[0], (0.0, 0.0, G), atol=1e-9)

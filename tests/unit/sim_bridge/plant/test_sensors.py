@@ -252,3 +252,27 @@ def test_ideal_preset_has_no_noise_and_bad_dt_is_refused():
     assert p.gps_rate_hz == 5.0 and p.mag_strength_gauss > 0
     with pytest.raises(ValueError, match="dt"):
         S.coefficients(p, 0.0)
+
+
+def test_the_gyro_reads_the_mean_rate_of_the_attitude_change():
+    """An integrating IMU: the gyro sample is Log(R_prev^T R) / dt, not the state's rates
+    (they are garbage here, 9 rad/s, read only at the first sample); a step of the attitude no
+    rate shows (the ground levelling a body) is read as its rotation over the period."""
+    from scipy.spatial.transform import Rotation
+    from firmware_py.core.state import X_P, X_PHI, X_Q, X_R, X_THETA
+    s = S.Sensors(S.IDEAL, DT)
+    w = np.array([0.3, -0.5, 0.8])
+    r = Rotation.from_euler("ZYX", [0.4, 0.1, -0.2])
+
+    def sample(k, rot):
+        x = np.zeros(NX)
+        x[X_PSI], x[X_THETA], x[X_PHI] = rot.as_euler("ZYX")
+        x[X_P] = x[X_Q] = x[X_R] = 9.0
+        return np.array(s.step(k * DT_US, x, (0.0, 0.0, G)).gyro)
+
+    assert np.allclose(sample(0, r), 9.0)
+    for k in range(1, 5):
+        r = r * Rotation.from_rotvec(w * DT)
+        np.testing.assert_allclose(sample(k, r), w, atol=1e-9)
+    step = Rotation.from_rotvec([0.0, 0.04, 0.0])          # 0.04 rad in one period
+    np.testing.assert_allclose(sample(5, r * step), (0.0, 0.04 / DT, 0.0), atol=1e-9)
