@@ -36,15 +36,21 @@ class StateEstimation:
         self._gps.append((pos_enu, vel_enu, eph_m if math.isfinite(eph_m) else 1.0,
                           epv_m if math.isfinite(epv_m) else 1.0, 0.0))
 
-    def step(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray | None:
+    def step(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int,
+             at_rest: bool = False) -> np.ndarray | None:
         """One IMU sample at t (s): the state estimate (NX), or None before alignment. One
-        compiled call (Estimator.step) unless more than one GPS fix came in the period."""
+        compiled call (Estimator.step) unless more than one GPS fix came in the period, or
+        the level calibration is due: at_rest (disarmed on the ground) when the estimate has
+        first converged, once (EKF_LEVEL_STD; the batch simulator's `_level` at the same
+        period)."""
         ekf, fixes = self.ekf, self._gps
         self._gps = []
         ekf.step(t, gyro, accel, mag if fields & FIELDS_MAG == FIELDS_MAG else None,
                  pressure_alt_m if fields & FIELDS_PRESSURE_ALT else None, fixes[0] if fixes else None)
         for fix in fixes[1:]:
             ekf.fuse_gps(t, *fix)
+        if at_rest and ekf.why == 0 and ekf.levelled == 0 and ekf.config.level_std > 0.0:
+            ekf.level()
         if not ekf.aligned:
             return None
         x = ekf.last_x if ekf.why >= 0 else ekf.x()

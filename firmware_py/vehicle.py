@@ -193,7 +193,19 @@ class Vehicle:
                 self._seen[name] = self.t
         if self._gps_pending:
             self._seen["gps"], self._gps_pending = self.t, False
-        return self.estimation.step(t, gyro, accel, mag, pressure_alt_m, fields)
+        levelled = self.estimation.ekf.levelled
+        x = self.estimation.step(t, gyro, accel, mag, pressure_alt_m, fields, at_rest=not self.armed)
+        if self.estimation.ekf.levelled != levelled:
+            self._level_text()
+        return x
+
+    def _level_text(self) -> None:
+        ekf = self.estimation.ekf
+        if ekf.levelled > 0:
+            bx, by = ekf.accel_bias[:2]
+            self._text(aftc.MAV_SEVERITY_INFO, f"Level calibration: accel bias {bx:+.3f} {by:+.3f} m/s^2")
+        else:
+            self._text(aftc.MAV_SEVERITY_WARNING, "Ground not level: level calibration refused")
 
     def gps(self, pos_enu, vel_enu, eph_m: float, epv_m: float) -> None:
         """A GPS fix (HIL_GPS) that has just arrived: fused with the next sensor period."""

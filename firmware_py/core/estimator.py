@@ -27,18 +27,18 @@ from firmware_py.core.estimator_state import (
     EC_BARO_GATE, EC_BARO_NOISE, EC_CONV_ATT, EC_CONV_GPS_T, EC_CONV_POS, EC_CONV_RATIO,
     EC_CONV_VEL, EC_CONV_YAW, EC_DT_MAX, EC_GBIAS_INIT, EC_GPS_DELAY, EC_GPS_HGT, EC_GPS_P_GATE,
     EC_GPS_P_NOISE, EC_GPS_V_GATE, EC_GPS_V_NOISE, EC_GYR_B_NOISE, EC_GYR_MAX, EC_GYR_NOISE,
-    EC_HDG_GATE, EC_HEAD_NOISE, EC_INIT_ATT, EC_INIT_POS, EC_INIT_VEL, EC_MAG_DECL, EC_MAG_DELAY,
+    EC_HDG_GATE, EC_HEAD_NOISE, EC_INIT_ATT, EC_INIT_POS, EC_INIT_VEL, EC_LEVEL_STD, EC_MAG_DECL, EC_MAG_DELAY,
     EC_NOAID_TOUT, EST_ACCEL_ERROR, EST_ATTITUDE, EST_CONST_POS_MODE, EST_GPS_GLITCH,
     EST_POS_HORIZ_ABS, EST_POS_HORIZ_REL, EST_POS_VERT_ABS, EST_PRED_POS_HORIZ_ABS,
     EST_PRED_POS_HORIZ_REL, EST_VELOCITY_HORIZ, EST_VELOCITY_VERT, F_AIDING_TIMEOUT, F_BAD_IMU,
     F_BAD_INPUT, F_BARO_REJECT, F_COV_RESET, F_DEAD_RECKONING, F_GPS_POS_REJECT, F_GPS_RESET,
     F_GPS_VEL_REJECT, F_HIST_SHORT, F_MAG_REJECT, F_NOT_ALIGNED, F_TIME_BACKWARDS, H_PX, H_PZ, H_QW,
-    H_T, H_VX, IGNORED_BACKWARDS, IGNORED_BAD, IGNORED_NOT_ALIGNED, N_BA, N_BARO, N_BG, N_P,
+    H_T, H_VX, IGNORED_BACKWARDS, IGNORED_BAD, IGNORED_NOT_ALIGNED, LEVEL_GATE, N_BA, N_BARO, N_BG, N_P,
     N_PZ, N_Q, N_QW, N_V, NE, NEC, NH, NHIST, NNOM, NS, NST, R_AIDING_TIMEOUT,
     R_NO_GPS, R_NOT_ALIGNED, R_POS_STD, R_TEST_RATIO, R_TILT_STD, R_VEL_STD, R_YAW_STD, REASONS,
     S_ACC_N, S_ACC_SUM_X, S_ALIGNED, S_AWX, S_BACK_BARO, S_BACK_GPS, S_BACK_IMU, S_BACK_MAG,
     S_BAD_BARO, S_BAD_GPS, S_BAD_IMU, S_BAD_MAG, S_BARO_INIT, S_COUNT, S_COV_RESETS, S_FAULTS,
-    S_GPS_RESETS, S_HEAD, S_HIST_SHORT, S_POS_INIT, S_REJ_BARO, S_REJ_GPS_POS, S_REJ_GPS_VEL,
+    S_GPS_RESETS, S_HEAD, S_HIST_SHORT, S_LEVEL, S_POS_INIT, S_REJ_BARO, S_REJ_GPS_POS, S_REJ_GPS_VEL,
     S_REJ_MAG, S_T_BARO, S_T_GPS, S_T_GPS_FUSED, S_T_GPS_RUN, S_T_IMU, S_T_MAG, S_T_START,
     S_TR_BARO, S_TR_GPS_POS_H, S_TR_GPS_POS_V, S_TR_GPS_VEL, S_TR_MAG, S_TRF_BARO, S_TRF_GPS_POS_H,
     S_TRF_GPS_POS_V, S_TRF_GPS_VEL, S_TRF_MAG, S_WX, TR_FILTER, ST_FLAGS,
@@ -847,6 +847,47 @@ def ekf_fuse_mag(i, es, ecp, t, mag, scr):
     return DID_POS if ratio <= 1.0 else 0
 
 
+@kernel
+def level_innovation(i, es, axis, R):
+    """The tilt about world axis 0 (x) or 1 (y) that would make the body z axis vertical: with
+    R_true = Exp(dθ) R and R_true's z axis up, dθ ≈ z_b × e_z = (R[1, 2], -R[0, 2], 0)."""
+    rotation(es[ES_NOM][i], N_Q, R)
+    return R[1, 2] if axis == 0 else -R[0, 2]
+
+
+@big_kernel
+def ekf_fuse_level(i, es, ecp, scr):
+    """The vehicle rests on ground level to EKF_LEVEL_STD: roll and pitch fused as zero, once,
+    at rest before the first take-off (the caller knows when; ArduPilot's simple accelerometer
+    calibration and PX4's level horizon make the same assumption). At rest a horizontal
+    accelerometer bias b and a tilt of b/g are one direction to every sensor, and a heading
+    held in flight never separates them; this row does, as well as the ground is level. Both
+    rows pass their gate (LEVEL_GATE) or neither is fused: a sloping pad is refused, not half
+    taken. Returns DID_POS (fused), 0 (refused), IGNORED_NOT_ALIGNED, or IGNORED_BAD (off:
+    EKF_LEVEL_STD 0); st[S_LEVEL] <- 1 (fused) or -1 (refused)."""
+    st = es[ES_ST]
+    R, h, pht, aw = scr[0], scr[1], scr[2], scr[6]
+    if st[i, S_ALIGNED] == 0.0:
+        return IGNORED_NOT_ALIGNED
+    var = ecp[EC_LEVEL_STD] ** 2
+    if not var > 0.0:
+        return IGNORED_BAD
+    worst = 0.0
+    for axis in range(2):
+        y = level_innovation(i, es, axis, R)
+        unit_row(h, E_TH + axis, 0.0, R, aw)
+        worst = max(worst, test_ratio(es[ES_P][i], h, y, var, LEVEL_GATE, pht))
+    if not worst <= 1.0:
+        st[i, S_LEVEL] = -1.0
+        return 0
+    for axis in range(2):
+        y = level_innovation(i, es, axis, R)
+        unit_row(h, E_TH + axis, 0.0, R, aw)
+        scalar_fusion(i, es, ecp, h, y, var, 1e9, scr)      # gated above, on both rows
+    st[i, S_LEVEL] = 1.0
+    return DID_POS
+
+
 # ---------------------------------------------------------------- outputs
 
 @kernel
@@ -989,6 +1030,11 @@ def _fuse_mag(es, ecp, t, mag, scr):
 
 
 @vehicle_loop
+def _fuse_level(es, ecp, scr):
+    return ekf_fuse_level(0, es, ecp, scr)
+
+
+@vehicle_loop
 def _init_state(es, ecp, t, q, p, v):
     ekf_init_state(0, es, ecp, t, q, p, v)
 
@@ -1065,6 +1111,16 @@ class Estimator:
     def fuse_mag(self, t: float, mag) -> int:
         self.why = -1
         return int(_fuse_mag(self._es, self.ecp, float(t), _vec(mag, 3), self._scr))
+
+    def level(self) -> int:
+        """The vehicle rests on level ground: roll and pitch fused as zero (ekf_fuse_level)."""
+        self.why = -1
+        return int(_fuse_level(self._es, self.ecp, self._scr))
+
+    @property
+    def levelled(self) -> int:
+        """The level calibration: 0 not done, 1 fused, -1 refused (the ground not level)."""
+        return int(self.state.st[0, S_LEVEL])
 
     def initialize(self, t: float, q, p, v) -> None:
         """Start from a known state (no alignment, no first-fix reset), at the configured stds."""

@@ -61,6 +61,8 @@ class EstimatorConfig:
     dt_max: float = 0.05                # s, the longest IMU step integrated (longer: clamped)
     gps_hgt: float = 1.0                # 1: GPS height fused; 0: the barometer is the height reference
                                         #   (EKF2_HGT_REF baro): z starts at 0 and GPS gives vertical speed only
+    level_std: float = 0.005            # rad, how level the ground the vehicle rests on is: roll and pitch fused
+                                        #   as 0 with this std once, at rest before the first take-off (0: off)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -111,4 +113,5 @@ class EstimatorConfig:
         v[es.EC_GYR_MAX] = self.gyr_max
         v[es.EC_ACC_MAX] = self.acc_max
         v[es.EC_DT_MAX] = self.dt_max
+        v[es.EC_LEVEL_STD] = self.level_std
         return v

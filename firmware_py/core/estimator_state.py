@@ -51,8 +51,9 @@ NHIST = 128
  S_GPS_RESETS, S_COV_RESETS, S_HIST_SHORT,             # resets to GPS, covariance resets, delays beyond the ring
  S_TR_GPS_VEL, S_TR_GPS_POS_H, S_TR_GPS_POS_V, S_TR_BARO, S_TR_MAG,   # last test ratios
  S_FAULTS,                                            # fault word (F_* bits)
- S_TRF_GPS_VEL, S_TRF_GPS_POS_H, S_TRF_GPS_POS_V, S_TRF_BARO, S_TRF_MAG) = range(48)  # low-passed test ratios
-NS = 48
+ S_TRF_GPS_VEL, S_TRF_GPS_POS_H, S_TRF_GPS_POS_V, S_TRF_BARO, S_TRF_MAG,   # low-passed test ratios
+ S_LEVEL) = range(49)     # the level calibration on the ground: 0 not done, 1 fused, -1 refused (not level)
+NS = 49
 TR_FILTER = 0.1            # each sample moves a low-passed test ratio this share of the way
 
 # Fault word bits (S_FAULTS), each set or cleared by the sensor's last sample.
@@ -113,8 +114,12 @@ EST_ACCEL_ERROR = 2048
  EC_HEAD_NOISE, EC_HDG_GATE, EC_MAG_DELAY, EC_MAG_DECL,
  EC_NOAID_TOUT, EC_INIT_ATT, EC_INIT_VEL, EC_INIT_POS, EC_GBIAS_INIT, EC_ABIAS_INIT,
  EC_CONV_ATT, EC_CONV_YAW, EC_CONV_VEL, EC_CONV_POS, EC_CONV_GPS_T, EC_CONV_RATIO,
- EC_GYR_MAX, EC_ACC_MAX, EC_DT_MAX, EC_GPS_HGT) = range(33)
-NEC = 33
+ EC_GYR_MAX, EC_ACC_MAX, EC_DT_MAX, EC_GPS_HGT, EC_LEVEL_STD) = range(34)
+NEC = 34
+# The level calibration's gate (stds of its innovation, roll and pitch each): a pad tilted
+# beyond ~3.4° (3 x the tilt std that EKF_ABIAS_INIT leaves at rest) is refused, since taking
+# it as level would make the tilt error the slope rather than the accelerometer's b/g.
+LEVEL_GATE = 3.0
 
 # What a fusion call returns: bits of what it did (>= 0), or why it ignored the sample (< 0).
 DID_POS = 1                # GPS position (or the baro altitude, the heading) fused

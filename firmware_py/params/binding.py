@@ -151,7 +151,8 @@ def estimator_config_from(values: Mapping[str, Value]) -> EstimatorConfig:
         gbias_init=v["EKF_GBIAS_INIT"], abias_init=v["EKF_ABIAS_INIT"],
         conv_att=v["EKF_CONV_ATT"], conv_yaw=v["EKF_CONV_YAW"], conv_vel=v["EKF_CONV_VEL"],
         conv_pos=v["EKF_CONV_POS"], conv_gps_t=v["EKF_CONV_GPS_T"], conv_ratio=v["EKF_CONV_RATIO"],
-        gyr_max=v["EKF_GYR_MAX"], acc_max=v["EKF_ACC_MAX"], dt_max=v["EKF_DT_MAX"])
+        gyr_max=v["EKF_GYR_MAX"], acc_max=v["EKF_ACC_MAX"], dt_max=v["EKF_DT_MAX"],
+        level_std=v["EKF_LEVEL_STD"])
 
 
 def estimator_vector_from(values: Mapping[str, Value]) -> np.ndarray:

@@ -28,9 +28,9 @@ from dataclasses import replace
 import numpy as np
 
 from firmware_py.core.estimator import (GPS_EPH, GPS_EPV, GPS_POS, GPS_SACC, GPS_VEL, IMU_ACCEL, IMU_GYRO, NEW_BARO,
-                                        NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, ES_ST, EkfState, ekf_converged, ekf_output,
-                                        ekf_scratch, ekf_vehicle_step, wrap_pi)
-from firmware_py.core.estimator_state import NEC, S_ALIGNED
+                                        NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, ES_ST, EkfState, ekf_converged, ekf_fuse_level,
+                                        ekf_output, ekf_scratch, ekf_vehicle_step, wrap_pi)
+from firmware_py.core.estimator_state import DID_POS, NEC, S_ALIGNED
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import big_kernel, kernel, on_threads, thread_loop
@@ -172,6 +172,16 @@ def _sense(i, t_usec, X, F_SPEC, coef, sst, sout, snrm, scur, es, ecp, xe, io, s
     return ekf_converged(i, es, ecp[i])
 
 
+@big_kernel
+def _level(i, es, ecp, xe, scr):
+    """The estimator's level calibration at rest on the ground, when it has first converged
+    (the autopilot's, vehicle.py): xe[i] <- the estimate after it, its yaw continued."""
+    if ekf_fuse_level(i, es, ecp[i], scr) == DID_POS:
+        psi_prev = xe[i, X_PSI]
+        ekf_output(i, es, xe[i])
+        xe[i, X_PSI] = psi_prev + wrap_pi(xe[i, X_PSI] - psi_prev)
+
+
 @kernel
 def _plant_period(i, t_usec, dt, X, W, W_cmd, faults, status, six_dof, windy, S, BP, AF_PLANT, F_SPEC, WIND,
                   wcoef, wgusts, wst, wnrm, wcur, physics, pscr, sscr):
@@ -270,6 +280,7 @@ def _fly(lo, hi, span, refs, which, plant, core, cs, faults, draws, limits, outc
                     why[i] = FAIL_NOT_SETTLED
                     break
                 if settling and code == 0:
+                    _level(i, es, ECP, XE, escr)
                     settled[i] = True
                     T0[i] = t_usec
                     break

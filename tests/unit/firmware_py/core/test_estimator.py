@@ -115,12 +115,15 @@ class Flight:
 
 
 def fly(kind: str, duration: float, seed: int = 1, noise: bool = True, gyro_bias=(0.0, 0.0, 0.0),
-        accel_bias=(0.0, 0.0, 0.0), gps_delay: float = GPS_DELAY) -> Flight:
+        accel_bias=(0.0, 0.0, 0.0), gps_delay: float = GPS_DELAY, pad_tilt_deg: float = 0.0) -> Flight:
+    """pad_tilt_deg: the whole flight tilted by this much about world x (a hover: a vehicle at
+    rest on a sloping pad)."""
     rng = np.random.default_rng(seed)
     k_n = int(round(duration / DT)) + 1
     t = np.arange(k_n) * DT
     p, v, a, yaw = motion(kind, t)
-    R = np.array([attitude(a[k], yaw[k]) for k in range(k_n)])
+    pad = rot_x(math.radians(pad_tilt_deg))
+    R = np.array([pad @ attitude(a[k], yaw[k]) for k in range(k_n)])
     gyro, accel = np.zeros((k_n, 3)), np.zeros((k_n, 3))
     for k in range(1, k_n):
         gyro[k] = log_so3(R[k - 1].T @ R[k]) / DT
@@ -286,6 +289,53 @@ def test_alignment_from_the_first_samples_and_the_convergence_check():
     # bias direction is unobservable and this seed settles 1.6° off (seed 4: 0.7°, 0.22 m).
     print("self-aligned hover:", e)
     assert e["att_deg"] <= 2.0 and e["pos_h"] <= 0.6
+
+
+def rested_and_levelled(flight: Flight, level: bool) -> tuple[Estimator, list]:
+    """A self-aligned estimator at rest through the flight; if `level`, the level calibration
+    when it first converges (checked at each GPS fix), as the autopilot does on the ground."""
+    est = self_aligned(flight)
+    log: list = []
+    k, k_n = 10, len(flight.t)
+    while k < k_n:
+        k_next = min(k_n, (k // GPS_EVERY + 1) * GPS_EVERY + 1)
+        run(flight, est, k, k_next, log)
+        k = k_next
+        if level and est.levelled == 0 and est.converged()[0]:
+            assert est.level() in (es.DID_POS, 0)
+    return est, log
+
+
+def test_the_level_calibration_separates_the_accel_bias_from_the_tilt():
+    # At rest a horizontal accel bias b is a tilt of b/g to every sensor; roll and pitch fused
+    # as zero once (EKF_LEVEL_STD 0.005 rad) put it in the bias. measured (seed 4, 30 s, from
+    # 10 s): attitude 4.3° -> 0.84° (the bias walk after, 0.03 m/s² on x, is again unseen);
+    # bias error x, y (0.31, 0.22) -> (0.07, 0.01) m/s²
+    flight = fly("hover", 30.0, seed=4, accel_bias=(0.2, -0.2, 0.1))
+    plain, plain_log = rested_and_levelled(flight, False)
+    cal, cal_log = rested_and_levelled(flight, True)
+    e_plain, e_cal = errors(flight, plain_log, 10.0), errors(flight, cal_log, 10.0)
+    print("hover without / with the level calibration:", e_plain, e_cal, cal.accel_bias, flight.ba[-1])
+    assert plain.levelled == 0 and cal.levelled == 1
+    assert e_plain["att_deg"] >= 2.0 and e_cal["att_deg"] <= 0.3 * e_plain["att_deg"]
+    off = lambda e: np.abs(e.accel_bias[:2] - flight.ba[-1, :2])
+    assert np.all(off(cal) <= 0.5 * off(plain)) and off(cal).max() <= 0.1
+    assert cal.converged() == (True, "")
+
+
+@pytest.mark.parametrize("pad_deg, taken", [(1.0, True), (5.0, False)])
+def test_the_level_calibration_is_as_good_as_the_pad_and_refuses_a_slope(pad_deg, taken):
+    # No accel bias, the pad tilted: 1° is within the gate and is taken as level (the tilt
+    # error becomes the pad's, ~1°); 5° fails it (3 stds of the ~1.1° the filter allows at
+    # rest) and nothing is fused. measured: 1°: 1.10°; 5°: refused, 0.41° (what it is without)
+    flight = fly("hover", 20.0, seed=4, pad_tilt_deg=pad_deg)
+    est, log = rested_and_levelled(flight, True)
+    e = errors(flight, log, 12.0)
+    print(pad_deg, est.levelled, e)
+    if taken:
+        assert est.levelled == 1 and 0.7 * pad_deg <= e["att_deg"] <= 1.3 * pad_deg
+    else:
+        assert est.levelled == -1 and e["att_deg"] <= 0.6
 
 
 def state_of(est: Estimator) -> np.ndarray:
