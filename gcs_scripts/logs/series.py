@@ -23,6 +23,10 @@ Choices:
   phi = roll, theta = -pitch, psi = pi/2 - yaw unwrapped). The actual yaw is put on the
   2 pi branch of the desired one, which AFTC_CONTROL carries unwrapped.
 - Sources, best first (``LogFlight.sources`` says which were used):
+  position and attitude the plant's ground truth HIL_STATE_QUATERNION (realistic sensors;
+  placed about the vehicle's HOME_POSITION), as offline figures plot the truth, the
+  telemetry's LOCAL_POSITION_NED and ATTITUDE (the autopilot's estimate) then kept in
+  ``LogFlight.estimate`` and compared in the summary's ``estimate_error``; else the telemetry;
   desired attitude AFTC_CONTROL.attitude_desired, else ATTITUDE_TARGET.q;
   rotor speeds AFTC_PLANT_TRUTH.rotor_speed (true, as offline figures plot), else
   AFTC_CONTROL.rotor_cmd, else SERVO_OUTPUT_RAW (PWM 1000-2000 over 0-w_max);
@@ -52,6 +56,7 @@ import numpy as np
 
 from firmware_py import frames
 from firmware_py.core.state import X_POS
+from firmware_py.mavlink.hil import PLANT_COMPID as _PLANT_COMPID
 from gcs_scripts.logs.figures import FlightSeries
 
 _VEHICLE_TYPES_NOT = {6, 26, 27, 18}      # MAV_TYPE GCS, GIMBAL, ADSB, ONBOARD_CONTROLLER
@@ -87,6 +92,7 @@ class LogFlight:
     wall_time_s: float                  # wall time the log took over the same messages
     texts: list = field(default_factory=list)     # [(vehicle time s, severity, text), ...]
     counts: dict = field(default_factory=dict)    # message type -> messages of this vehicle
+    estimate: "_Estimated | None" = None          # the telemetry's state when pos/att are the truth
 
 
 def series_from_tlog(path, sysid: int | None = None, **kw) -> FlightSeries:
@@ -108,13 +114,31 @@ def flight_summary(f: LogFlight) -> dict:
     true_loss = None
     if first:
         true_loss = first[2] if first[3] == "loe" else 1.0        # as record_summary does
-    return summarize(
+    summary = summarize(
         t=s.t, pos=s.pos, pos_ref=s.pos_ref, att=s.att, att_ref=s.att_ref,
         rotor_speeds=s.rotor_speeds, onset=onset, loss_est=s.loss_est, completed=f.completed,
         sim_time_s=f.sim_time_s, wall_time_s=f.wall_time_s, detected_at=f.detected_at,
         isolated_motor=f.isolated_motor, final_loss=f.final_loss,
         faulty_motor=first[1] if first else None, true_loss=true_loss, pos_fault_free=None,
         end_reason=f.end_reason)
+    if f.estimate is not None:
+        armed = [t for t, _, text in f.texts if text == "Armed" and math.isfinite(t)]
+        summary["estimate_error"] = _estimate_error(s, f.estimate, armed[0] if armed else -math.inf)
+    return summary
+
+
+def _estimate_error(s: FlightSeries, est: "_Estimated", t_from: float) -> dict:
+    """metrics.estimate_error of the telemetry's state against the plant's truth from t_from
+    (the arming: offline's counts from take-off), the offline summary's key; velocities left
+    out (HIL_STATE_QUATERNION's cm/s are coarse)."""
+    from firmware_py.core.state import NX, X_ATT
+    from gcs_scripts.logs.metrics import estimate_error
+    sel = s.t >= t_from
+    x, xe = np.zeros((int(sel.sum()), NX)), np.zeros((int(sel.sum()), NX))
+    x[:, list(X_POS)], x[:, list(X_ATT)] = s.pos[sel], s.att[sel]
+    xe[:, list(X_POS)], xe[:, list(X_ATT)] = est.pos[sel], est.att[sel]
+    e = estimate_error(x, xe)
+    return {k: v for k, v in e.items() if not k.startswith("velocity")}
 
 
 # ---------------------------------------------------------------------------- reading
@@ -186,6 +210,11 @@ def _collect(msgs, sysid: int, compid: int | None):
                          m.stuck_mask, m.status)
             counts[kind] += 1
             continue
+        if kind == "HIL_STATE_QUATERNION" and m.get_srcComponent() == _PLANT_COMPID:   # its ground truth
+            st[kind].add(m.time_usec * 1e-6, m._timestamp, m.lat, m.lon, m.alt, m.vx, m.vy, m.vz,
+                         *m.attitude_quaternion)
+            counts[kind] += 1
+            continue
         if compid is not None and m.get_srcComponent() != compid:
             continue
         counts[kind] += 1
@@ -199,6 +228,10 @@ def _collect(msgs, sysid: int, compid: int | None):
         elif kind == "POSITION_TARGET_LOCAL_NED":
             t = m.time_boot_ms * 1e-3
             st[kind].add(t, w, m.x, m.y, m.z, m.yaw)
+        elif kind == "HOME_POSITION":
+            t = None
+            if "HOME_POSITION" not in st:
+                st[kind].add(0.0, w, m.latitude, m.longitude, m.altitude)
         elif kind == "ATTITUDE_TARGET":
             t = m.time_boot_ms * 1e-3
             st[kind].add(t, w, *m.q)
@@ -316,6 +349,13 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
     sources: dict[str, str] = {"pos": "LOCAL_POSITION_NED", "att": "ATTITUDE"}
     pos, pos_ref = _positions(t, arrays, sources)
     att, att_ref, controls, rotor_cmd = _attitudes_and_controls(t, arrays, sources)
+    estimate = None
+    if "HIL_STATE_QUATERNION" in arrays and "HOME_POSITION" in arrays:
+        # the plant's ground truth: what the vehicle did, the telemetry what it thought
+        estimate = _Estimated(pos, att)
+        pos, att = _ground_truth(t, arrays, att)
+        sources.update(pos="HIL_STATE_QUATERNION", att="HIL_STATE_QUATERNION",
+                       estimate="LOCAL_POSITION_NED, ATTITUDE")
     truth = _truth(t, arrays, sources)
     rotor = _rotor_speeds(t, arrays, rotor_cmd, truth.rotor_true, w_max, sources)
     est = _fault_estimate(t, arrays, texts, sources)
@@ -341,28 +381,53 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
                      final_loss=est.final_loss, faults=faults, completed=completed,
                      end_reason=end_reason, sim_time_s=float(t[-1] - t[0]),
                      plant_clock_mapped=truth_mapped, wall_time_s=_wall_span(st["LOCAL_POSITION_NED"], t),
-                     texts=texts, counts=dict(counts))
+                     texts=texts, counts=dict(counts), estimate=estimate)
+
+
+@dataclass(frozen=True)
+class _Estimated:
+    """The autopilot's own state from its telemetry, when the plant's truth is the series'."""
+    pos: np.ndarray                     # (T, 3) paper frame, LOCAL_POSITION_NED
+    att: np.ndarray                     # (T, 3) phi, theta, psi, ATTITUDE
+
+
+def _ground_truth(t: np.ndarray, arrays: dict, att_est: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position and attitude (paper frame) on t from HIL_STATE_QUATERNION, about the
+    vehicle's HOME_POSITION; the true yaw on the estimate's 2 pi branch."""
+    a, h = arrays["HIL_STATE_QUATERNION"], arrays["HOME_POSITION"][0]
+    home = frames.Home(h[1] * 1e-7, h[2] * 1e-7, h[3] * 1e-3)
+    enu = np.array([home.to_local(lat * 1e-7, lon * 1e-7, alt * 1e-3) for lat, lon, alt in a[:, 1:4]])
+    e = np.array([frames.euler_from_quaternion(q) for q in a[:, 7:11]])
+    att_p = _paper_euler(e[:, 0], e[:, 1], e[:, 2])
+    pos, att = _interp(t, a[:, 0], enu), _interp(t, a[:, 0], att_p)
+    known = np.isfinite(att[:, 2]) & np.isfinite(att_est[:, 2])
+    if known.any():
+        k0 = int(np.argmax(known))
+        att[:, 2] += 2 * np.pi * np.round((att_est[k0, 2] - att[k0, 2]) / (2 * np.pi))
+    return pos, att
 
 
 def _arrays(st: dict) -> tuple[dict, bool]:
     """Each stream as an array, the truth's times on the vehicle's clock; and whether they
     had to be mapped (real time)."""
     arrays = {k: v.array() for k, v in st.items() if v}
-    if "AFTC_PLANT_TRUTH" in arrays:
-        mapped = _plant_times_on_vehicle_clock(st["LOCAL_POSITION_NED"], st["AFTC_PLANT_TRUTH"])
-        if mapped is not None:
-            truth = st["AFTC_PLANT_TRUTH"]
-            truth.rows = [(tm, *r[1:]) for tm, r in zip(mapped, truth.rows)]
-            arrays["AFTC_PLANT_TRUTH"] = truth.array()
-            return arrays, True
-    return arrays, False
+    any_mapped = False
+    for kind in ("AFTC_PLANT_TRUTH", "HIL_STATE_QUATERNION"):
+        if kind in arrays:
+            mapped = _plant_times_on_vehicle_clock(st["LOCAL_POSITION_NED"], st[kind])
+            if mapped is not None:
+                truth = st[kind]
+                truth.rows = [(tm, *r[1:]) for tm, r in zip(mapped, truth.rows)]
+                arrays[kind] = truth.array()
+                any_mapped = True
+    return arrays, any_mapped
 
 
 def _time_base(arrays: dict, sysid: int) -> np.ndarray:
     """The position samples inside every used stream's span."""
     lpn = arrays["LOCAL_POSITION_NED"]
     spans = [arrays[k][[0, -1], 0] for k in arrays if not k.startswith("FLOSS")
-             and k != "SERVO_OUTPUT_RAW"]
+             and k not in ("SERVO_OUTPUT_RAW", "HOME_POSITION")]
     lo, hi = max(s[0] for s in spans), min(s[1] for s in spans)
     t = lpn[(lpn[:, 0] >= lo) & (lpn[:, 0] <= hi), 0]
     if t.size == 0:

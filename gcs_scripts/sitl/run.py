@@ -4,7 +4,8 @@ For each vehicle (instance N): start aftc-sim and aftc-autopilot, talk to the
 autopilot on its API link (127.0.0.1:14540+N, PX4's port for scripts, so a ground
 station on 14550 can watch), record everything it sends into a .tlog, ask for the
 streams the figures need, upload the mission, schedule the faults through the
-fault command, start the mission, arm, follow it to its end, stop the processes,
+fault command, start the mission, wait until the vehicle says it is armable (SYS_STATUS
+PREARM_CHECK), arm, follow it to its end, stop the processes,
 then write the summary, the figures and a short report from the log alone.
 
 Faults: in lockstep the plant's clock stands still until arming, so a fault is sent
@@ -30,6 +31,7 @@ from sim_bridge.plant.world import PAPER, World
 from gcs_scripts.sitl.processes import VehicleProcesses, default_ports, early_failure, realtime_args, start_vehicle
 
 HEARD_TIMEOUT_S = 30.0
+ARMABLE_TIMEOUT_S = 60.0      # wall s for the pre-arm checks to pass (the estimator to converge)
 PROGRESS_LINE_S = 2.0         # without a terminal, a progress line this often (wall s)
 KIND_CODE = {"loe": aftc.AFTC_FAULT_TYPE_LOE, "off": aftc.AFTC_FAULT_TYPE_OFF,
              "stuck": aftc.AFTC_FAULT_TYPE_STUCK}
@@ -113,6 +115,7 @@ def _fly_one(sc: Scenario, v: VehicleProcesses, out: Path, result: VehicleResult
             n = len(texts)
             if not (o := run_command(conn, target, aftc.MAV_CMD_MISSION_START, 0, 0)).accepted:
                 raise ScenarioError(f"vehicle {sysid}: MISSION_START {o}: {_reason(conn, texts, n)}")
+            _wait_armable(conn, v, sysid)
             t_wall0 = time.monotonic()
             n = len(texts)
             if not (o := run_command(conn, target, aftc.MAV_CMD_COMPONENT_ARM_DISARM, 1)).accepted:
@@ -122,6 +125,23 @@ def _fly_one(sc: Scenario, v: VehicleProcesses, out: Path, result: VehicleResult
             _follow(sc, conn, v, result, progress, t_wall0)
     finally:
         conn.close()
+
+
+def _wait_armable(conn, v: VehicleProcesses, sysid: int, timeout_s: float = ARMABLE_TIMEOUT_S) -> None:
+    """Until the vehicle's SYS_STATUS says its pre-arm checks pass (PREARM_CHECK healthy,
+    MAVSDK's is_armable): on sensors its estimator converges on the ground first, a few
+    simulated seconds. A vehicle that does not report the bit, or the deadline, goes on to
+    the arming, whose refusal then says why."""
+    bit = aftc.MAV_SYS_STATUS_PREARM_CHECK
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if (why := early_failure(v)) is not None:
+            raise ScenarioError(why)
+        m = conn.recv_match(type="SYS_STATUS", blocking=True, timeout=0.5)
+        if m is None or m.get_srcSystem() != sysid or m.get_srcComponent() != 1:
+            continue
+        if not m.onboard_control_sensors_present & bit or m.onboard_control_sensors_health & bit:
+            return
 
 
 def _inject(conn, target, faults, absolute: bool) -> None:

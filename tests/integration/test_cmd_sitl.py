@@ -50,6 +50,7 @@ MAVPROXY_INSTANCE = 69               # on free ports; only its system id comes f
 UNFLYABLE_INSTANCE = 70
 RT_INSTANCE = 71
 CRASH_INSTANCE = 72
+REAL_WORLD_INSTANCE = 73
 
 
 # What the `aftc` console script runs (as `python -m gcs_scripts` does).
@@ -273,6 +274,30 @@ def test_three_vehicles_each_report_their_own_fault(tmp_path):
         assert section.startswith(" completed (mission finished)")
         assert f"Faults: {motor}:{loss:g}@{onset:g}." in section and f"| isolated motor | {motor} |" in section
     print(f"three vehicles: {wall:.1f} s wall")
+
+
+@pytest.mark.timeout(180)
+def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path):
+    """On sensors the figures are the plant's ground truth (HIL_STATE_QUATERNION, relayed to
+    the log), as offline figures plot the truth; the telemetry's state, the autopilot's
+    estimate, is compared with it in the summary's estimate_error (the offline key)."""
+    mission = tmp_path / "short.txt"
+    write_mission(mission, short_mission(), format="wpl")
+    out = tmp_path / "out"
+    assert main(["sitl", "--mission", str(mission), "--lockstep", "--first-instance", str(REAL_WORLD_INSTANCE),
+                 "--max-time", "60", "--out", str(out), "--plant", "6dof", "--sensors", "realistic"]) == 0
+    vdir = out / f"vehicle{ports.sysid_of(REAL_WORLD_INSTANCE)}"
+    flight = read_flight(vdir / "flight.tlog")
+    assert flight.sources["pos"] == flight.sources["att"] == "HIL_STATE_QUATERNION"
+    s, est = flight.series, flight.estimate
+    assert est is not None and s.pos.shape == est.pos.shape
+    d = np.linalg.norm(s.pos - est.pos, axis=1)
+    assert 0.0 < np.median(d) < 1.0                       # the truth, not the estimate, and near it
+    assert s.pos[:, 2].max() == pytest.approx(1.2, abs=0.3)
+    e = json.loads((vdir / "summary.json").read_text())["estimate_error"]
+    print("SITL estimate against the plant's truth:", e)
+    assert 0.0 < e["attitude_deg"] < 1.0 and 0.0 < e["position_horizontal_m"] < 0.5      # measured 0.38°, 0.20 m
+    assert any(text.startswith("Level calibration: accel bias") for _, _, text in flight.texts)
 
 
 # ---- 3. a user's mistakes, a port in use, Ctrl-C ------------------------------------------
