@@ -288,11 +288,18 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out["lockstep_helix_100s"] = lockstep_helix(Path(tmp) / "lockstep")
         print("lockstep:", json.dumps(out["lockstep_helix_100s"]))
+        out["lockstep_helix_100s_6dof_ideal"] = lockstep_helix(Path(tmp) / "lockstep_6dof",
+                                                               ("--plant", "6dof", "--sensors", "ideal"))
+        print("lockstep, 6-DOF + exact state:", json.dumps(out["lockstep_helix_100s_6dof_ideal"]))
         out["lockstep_helix_100s_sensors"] = lockstep_helix(Path(tmp) / "lockstep_sensors",
                                                             ("--plant", "6dof", "--sensors", "realistic"))
         print("lockstep, 6-DOF + realistic sensors:", json.dumps(out["lockstep_helix_100s_sensors"]))
-        ratio = out["lockstep_helix_100s_sensors"]["real_time_factor"] / out["lockstep_helix_100s"]["real_time_factor"]
-        print(f"realistic sensors / exact state: {ratio:.0%} of the lockstep speed")
+        rtf = {k: out[k]["real_time_factor"] for k in
+               ("lockstep_helix_100s", "lockstep_helix_100s_6dof_ideal", "lockstep_helix_100s_sensors")}
+        out["sensors_over_ideal"] = rtf["lockstep_helix_100s_sensors"] / rtf["lockstep_helix_100s_6dof_ideal"]
+        print(f"realistic sensors / exact state, both on the 6-DOF plant: {out['sensors_over_ideal']:.0%} "
+              f"of the lockstep speed (the paper's world: "
+              f"{rtf['lockstep_helix_100s_sensors'] / rtf['lockstep_helix_100s']:.0%})")
         out["per_period"] = per_period_costs()
         out["per_period"]["udp_round_trip_us"] = udp_round_trip()
         print("per period:", json.dumps(out["per_period"]))

@@ -73,6 +73,12 @@ class StateEstimation:
         """ESTIMATOR_STATUS's fields (but time_usec)."""
         return self.ekf.estimator_status()
 
+    @property
+    def t_gps_fused(self) -> float:
+        """The estimator's time of the last GPS fix it fused (NaN never): the GPS failsafe's
+        input every control period (health_inputs has it too, in a dict)."""
+        return float(self.ekf.state.st[0, estimator_state.S_T_GPS_FUSED])
+
     def health_inputs(self) -> dict[str, float]:
         """What the health bits and the GPS failsafe read (firmware_py/health.py), on the
         estimator's clock: the last *accepted* sample of each sensor (t_imu, t_gps, t_baro,

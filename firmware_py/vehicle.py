@@ -264,7 +264,7 @@ class Vehicle:
         earliest (inf without an estimator)."""
         if self.estimation is None:
             return math.inf
-        fused = self.estimation.health_inputs()["t_gps_fused"]
+        fused = self.estimation.t_gps_fused
         return self._sensor_t - max(fused if math.isfinite(fused) else -math.inf, self._armed_at)
 
     def _gps_check(self) -> None:

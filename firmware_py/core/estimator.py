@@ -973,6 +973,7 @@ def reason_text(why: int) -> str:
 GPS_POS, GPS_VEL, GPS_EPH, GPS_EPV, GPS_SACC, NGPS = 0, 3, 6, 7, 8, 9   # GPS row: pos, vel, eph, epv, sacc
 IMU_GYRO, IMU_ACCEL, NIMU = 0, 3, 6                                      # IMU row: gyro, accel
 NEW_GPS, NEW_BARO, NEW_MAG, NNEW = 0, 1, 2, 3                            # which sensors have a sample
+# (Estimator.step fills the IMU row as gyro then accel, and the NEW_* flags in this order)
 
 
 @kernel
@@ -1076,13 +1077,10 @@ class Estimator:
         Returns ekf_converged's bits (0: fit to fly), kept in `why` until another call changes
         the state; `x()`'s estimate is then `last_x`."""
         imu, g, m, new = self._imu, self._gps, self._mag, self._new
-        imu[IMU_GYRO:IMU_GYRO + 3] = gyro
-        imu[IMU_ACCEL:IMU_ACCEL + 3] = accel
-        new[NEW_MAG] = mag is not None
+        imu[:] = (*gyro, *accel)                 # one conversion each (the lockstep hot path)
+        new[:] = (gps is not None, baro_alt is not None, mag is not None)
         if mag is not None:
             m[:] = mag
-        new[NEW_BARO] = baro_alt is not None
-        new[NEW_GPS] = gps is not None
         if gps is not None:
             g[GPS_POS:GPS_POS + 3], g[GPS_VEL:GPS_VEL + 3] = gps[0], gps[1]
             g[GPS_EPH], g[GPS_EPV], g[GPS_SACC] = gps[2], gps[3], gps[4]

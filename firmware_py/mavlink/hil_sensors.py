@@ -221,13 +221,23 @@ def encode_hil_state(mav, *args, **kwargs) -> bytes:
     return _STATE.encode(mav, _wire(hil_state_message(*args, **kwargs)))
 
 
+# HIL_SENSOR's wire order, which decode_hil_sensor reads by position (the lockstep hot path):
+# checked against the dialect at import, so it cannot drift.
+_SENSOR_ORDER = ("time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
+                 "abs_pressure", "diff_pressure", "pressure_alt", "temperature", "fields_updated", "id")
+if tuple(aftc.MAVLink_hil_sensor_message.ordered_fieldnames) != _SENSOR_ORDER:
+    raise ImportError("HIL_SENSOR's field order changed in the dialect: update decode_hil_sensor")
+
+
 def decode_hil_sensor(frame: bytes):
-    """(sysid, compid, HilSensor) of a lone HIL_SENSOR frame; None: not one (use pymavlink)."""
+    """(sysid, compid, HilSensor) of a lone HIL_SENSOR frame; None: not one (use pymavlink).
+    hil_sensor_from_message on the wire's values by position (FRD -> FLU: y, z negated)."""
     got = _SENSOR.decode(frame)
     if got is None:
         return None
     sysid, compid, v = got
-    return sysid, compid, hil_sensor_from_message(_from_wire(aftc.MAVLink_hil_sensor_message, v))
+    return sysid, compid, HilSensor(v[0], (v[1], -v[2], -v[3]), (v[4], -v[5], -v[6]), (v[7], -v[8], -v[9]),
+                                    v[10], v[11], v[12], v[13], v[14], v[15])
 
 
 def decode_hil_gps(frame: bytes, home: Home):

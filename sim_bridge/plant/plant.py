@@ -163,6 +163,7 @@ class Plant:
         self.gps_delivered = True           # False during a GPS outage
         self.payload_kg, self.payload_offset = 0.0, (0.0, 0.0, 0.0)   # carried now
         self._com = np.zeros(3)             # CoM from the reference point, body FLU (6-DOF)
+        self._com_offset = False            # _com != 0 (a Python bool: tested every step)
         if world.sensors == "realistic":
             self.sensors = Sensors(REALISTIC, dt=self.dt, seed=world.sensor_seed, vehicle=vehicle, home=home)
         self._wind = Wind(world.wind, seed=world.wind_seed, vehicle=vehicle) if world.windy else None
@@ -337,6 +338,7 @@ class Plant:
             s[list(S_POS)] += rot @ dc
             s[list(S_VEL)] += rot @ np.cross(s[list(S_RATE)], dc)
             self._com, self._bp = com, loaded.vector()
+            self._com_offset = bool(np.any(com != 0.0))
             self._reference_state()
         self._events.append(event)
 
@@ -346,7 +348,7 @@ class Plant:
     def _reference_state(self) -> None:
         """X of S: the paper's layout, at the reference point (the CoM less R c)."""
         rigid_body.paper_states(self.S, self.X)
-        if self._com.any():
+        if self._com_offset:
             rot, x = self._rotation(), self.X[0]
             x[list(X_POS)] -= rot @ self._com
             x[list(X_VEL)] -= rot @ np.cross(self.S[0, list(S_RATE)], self._com)

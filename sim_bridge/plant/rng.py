@@ -69,6 +69,8 @@ class NormalBank:
         cap = self.capacity
         if k > cap:
             raise ValueError(f"cannot hold {k} normals ahead in a bank of capacity {cap}")
+        if len(self.cur) == 1 and cap - int(self.cur[0]) >= k:     # one vehicle's sensors, each step
+            return
         for i in np.flatnonzero(cap - self.cur < k):
             rest = cap - int(self.cur[i])
             self.buf[i, :rest] = self.buf[i, cap - rest:]
