@@ -83,6 +83,7 @@ def _mission(name: str):
 
 
 def run(args) -> int:
+    started = time.monotonic()
     if not 1 <= args.instances <= 16:
         raise UserError("--instances must be within 1..16")
     if not 0 <= args.first_instance <= ports.MAX_INSTANCE - args.instances:
@@ -131,13 +132,23 @@ def run(args) -> int:
     t0 = time.monotonic()
     with _sigterm_interrupts():
         results = run_scenario(sc, out)
-    report = write_outputs(sc, results, out, time.monotonic() - t0)
+    flown = time.monotonic()
+    report = write_outputs(sc, results, out, flown - t0)
     for r in results:
         status = "ok" if r.ok else "FAILED"
         print(f"vehicle {ports.sysid_of(r.instance)}: {status} ({r.reason}), "
               f"{r.sim_time_s:.1f} s simulated in {r.wall_s:.1f} s")
     print(f"report: {report}")
+    print(_time_budget(started, flown, time.monotonic(), max((r.wall_s for r in results), default=0.0)))
     return 0 if all(r.ok for r in results) else 1
+
+
+def _time_budget(started: float, flown: float, done: float, flight_s: float) -> str:
+    """Where the command's wall time went: the flight (arming to its end, the longest
+    vehicle's), the rest of the scenario (imports, processes up, mission upload, the
+    estimator settling on the ground, processes stopped), the report and figures."""
+    return (f"time: {done - started:.1f} s in all: flight {flight_s:.1f} s, start-up and shut-down "
+            f"{flown - started - flight_s:.1f} s, report {done - flown:.1f} s")
 
 
 @contextlib.contextmanager

@@ -277,7 +277,7 @@ def test_three_vehicles_each_report_their_own_fault(tmp_path):
 
 
 @pytest.mark.timeout(180)
-def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path):
+def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path, capsys):
     """On sensors the figures are the plant's ground truth (HIL_STATE_QUATERNION, relayed to
     the log), as offline figures plot the truth; the telemetry's state, the autopilot's
     estimate, is compared with it in the summary's estimate_error (the offline key)."""
@@ -298,6 +298,13 @@ def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path):
     print("SITL estimate against the plant's truth:", e)
     assert 0.0 < e["attitude_deg"] < 1.0 and 0.0 < e["position_horizontal_m"] < 0.5      # measured 0.38°, 0.20 m
     assert any(text.startswith("Level calibration: accel bias") for _, _, text in flight.texts)
+    # the time budget, the command's last line: its parts add up to the whole
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("time:")][-1]
+    m = re.fullmatch(r"time: ([0-9.]+) s in all: flight ([0-9.]+) s, start-up and shut-down ([0-9.]+) s, "
+                     r"report ([0-9.]+) s", line)
+    assert m, line
+    total, *parts = map(float, m.groups())
+    assert total == pytest.approx(sum(parts), abs=0.15) and parts[0] > 0.1
 
 
 # ---- 3. a user's mistakes, a port in use, Ctrl-C ------------------------------------------
