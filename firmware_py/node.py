@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_py import first_period
 from firmware_py.airframe import Airframe
 from firmware_py.commander import Commander
 from firmware_py.core.state import X_PSI
@@ -308,6 +309,8 @@ class AutopilotNode:
     def _on_state(self, t_usec: int, x, wall: float) -> None:
         v = self.vehicle
         self.stats["states"] += 1
+        if self.stats["states"] == 1:
+            first_period.mark("autopilot")
         self._last_state_wall = wall
         if not v.plant_ok:
             self._plant_back(t_usec)

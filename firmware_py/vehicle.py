@@ -220,7 +220,10 @@ class Vehicle:
         return not self.armed and self.estimation is not None and self.estimation.settling
 
     def warm_up(self) -> None:
-        """Run the compiled core once on a scratch state (loading its cache takes ~0.5 s)."""
+        """Run the compiled core once on a scratch state (loading its cache takes ~0.5 s),
+        and import what the navigator imports on first use (scipy.interpolate, 0.5 s, for a
+        curved mission), so that no control period of a flight pays for either."""
+        import scipy.interpolate  # noqa: F401
         self.core.step(CoreState.new(1), np.zeros((1, NX)), np.zeros((1, NREF)), 0.0,
                        np.zeros((1, 4)), np.zeros((1, ND)))
 

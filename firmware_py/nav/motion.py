@@ -15,7 +15,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 NODE_DT = 0.1        # s: sampling of curved motion for the Path's quintic Hermite table
 BRAKE_JERK = 2.0     # m/s³: a brake removes the start acceleration no faster than this
@@ -153,6 +152,7 @@ def curve_motion(points: np.ndarray, caps: Sequence[float], accel: float
     so the lateral acceleration v² kappa stays within accel too.
     Returns (duration, sample times, motion(t), time at each point).
     """
+    from scipy.interpolate import CubicSpline      # 0.5 s to import: paid by the flights that use it
     lam = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     spline = CubicSpline(lam, points, bc_type="natural")
     d1, d2 = spline.derivative(1), spline.derivative(2)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from firmware_py.core.reference import REF_POS
 from firmware_py.core.state import X_ATT, X_POS
@@ -37,6 +36,7 @@ def ripple(t: np.ndarray, w: np.ndarray, t_from: float) -> float | None:
     """RMS of rotor-speed variation above RIPPLE_CUTOFF_HZ after t_from, over all rotors."""
     if t.size < 32:
         return None
+    from scipy import signal                # 1 s to import (scipy.stats with it): only when a summary is made
     fs = 1.0 / float(np.median(np.diff(t)))
     sos = signal.butter(4, RIPPLE_CUTOFF_HZ, btype="highpass", fs=fs, output="sos")
     hp = signal.sosfiltfilt(sos, w, axis=0)

@@ -43,6 +43,7 @@ import math
 
 import numpy as np
 
+from firmware_py import first_period
 from firmware_py.mavlink.command import CommandDispatcher
 from firmware_py.mavlink.dialect import aftc
 from firmware_py.mavlink.hil_sensors import encode_hil_gps, encode_hil_sensor, encode_hil_state
@@ -196,6 +197,8 @@ class HilServer:
         else:
             self._out += self._sensor_frames(t)
         self.counters["states_sent"] += 1
+        if self.counters["states_sent"] == 1:
+            first_period.mark("plant")
         self._last_send, self._answered = now, False
         self._report(periodic=t >= self._next_truth)
         if t >= self._next_truth:

@@ -195,8 +195,10 @@ def _ground_contact6(s, w, eff, bp, crash_speed, crash_angle, h):
 def _level_toward(s, psi, most):
     """Rotate s's attitude toward level at yaw psi by at most `most` rad (all the way when
     nearer): q <- Exp(a) q with a along the rotation from q to the level quaternion."""
-    tw, tz = math.cos(0.5 * psi), math.sin(0.5 * psi)
     qw, qx, qy, qz = s[S_QW], s[S_QX], s[S_QY], s[S_QZ]
+    if qx == 0.0 and qy == 0.0:                        # level already (resting): nothing to do
+        return
+    tw, tz = math.cos(0.5 * psi), math.sin(0.5 * psi)
     # d = t conj(q): the world-frame rotation from q to t
     dw = tw * qw + tz * qz
     dx = -tw * qx + tz * qy

@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from firmware_py import first_period
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND
 from firmware_py.core.reference import NREF
@@ -82,7 +83,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
         return _simulate_vehicle(cfg)
     wall0 = time.perf_counter()
     members = [cfg] + ([replace(cfg, faults=())] if cfg.n_vehicles == 2 else [])
-    recs = simulate_batch(members)
+    recs = simulate_batch(members, progress=lambda t, flying: first_period.mark("simulate"))
     main = recs[0]
     rows = len(main.t)
 

@@ -41,6 +41,7 @@ SHARED_FIRMWARE = (
     "firmware_py.realtime",         # CPU pinning, SCHED_FIFO, the ticker: both processes run real time
     "firmware_py.errors",           # UserError, the one error a user's mistake raises
     "firmware_py.startup_signals",  # SIGTERM while a process shell starts: both shells
+    "firmware_py.first_period",     # the start-up benchmark's marker: both processes write it
     "firmware_py.core.jit",         # how kernels are compiled and cached: the plant's are kernels too
     "firmware_py.core.quad_model",  # the paper's model (eqs 1-6), which the ideal plant integrates
     "firmware_py.core.state",       # the names of the state vector's components: the HIL codec's,
