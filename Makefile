@@ -34,6 +34,7 @@ bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a 
 	$(BIN)/python benchmarks/bench_tune.py
 	$(BIN)/python benchmarks/bench_sitl.py
 	$(BIN)/python benchmarks/bench_sitl_scaling.py
+	$(BIN)/python benchmarks/bench_startup.py
 
 clean-cache:  ## compiled kernels (firmware_py/core/jit.py keys them on a hash of their sources)
 	rm -rf $${XDG_CACHE_HOME:-$$HOME/.cache}/aftc-sitl/numba
