@@ -68,6 +68,13 @@ _EFF_DROP = 1e-4                            # float32 truth is exact; this only 
 CLOCK_TOL_S = 0.05             # median difference below which plant and vehicle share one clock
 
 
+# What read_flight reads (`_pick_vehicle`, `_collect`): the rest of a log is not decoded.
+_TYPES = frozenset({"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "POSITION_TARGET_LOCAL_NED",
+                    "ATTITUDE_TARGET", "AFTC_CONTROL", "AFTC_FAULT_STATUS", "NAMED_VALUE_FLOAT",
+                    "SERVO_OUTPUT_RAW", "STATUSTEXT", "AFTC_PLANT_TRUTH", "HIL_STATE_QUATERNION",
+                    "HOME_POSITION"})
+
+
 class LogError(ValueError):
     """The log holds no flight of the requested vehicle."""
 
@@ -338,7 +345,7 @@ def read_flight(path, sysid: int | None = None, *, w_max: float | None = None) -
     ValueError) when the vehicle has no LOCAL_POSITION_NED and ATTITUDE."""
     from gcs_scripts.logs.tlog import messages
 
-    msgs = list(messages(path))
+    msgs = list(messages(path, types=_TYPES))
     sysid, compid = _pick_vehicle(msgs, sysid)
     st, texts, counts, emergency_at = _collect(msgs, sysid, compid)
     for need in ("LOCAL_POSITION_NED", "ATTITUDE"):

@@ -189,15 +189,22 @@ def _scan(data: bytes) -> Iterator[tuple[int, Record]]:
         i += 8 + length
 
 
-def messages(path: str | os.PathLike[str], *, dialect=None, bad: list | None = None):
+def messages(path: str | os.PathLike[str], *, dialect=None, bad: list | None = None,
+             types: frozenset[str] | None = None):
     """Decoded messages of a .tlog in file order, each with ``_timestamp`` (wall s) and
     ``_link`` set as mavlogfile sets them. dialect: a pymavlink module (default: ours,
     common + development + aftc). Frames that fail to decode (CRC, length) are skipped
-    and appended to `bad` if given; unknown ids come as MAVLink_unknown (UNKNOWN_<id>)."""
+    and appended to `bad` if given; unknown ids come as MAVLink_unknown (UNKNOWN_<id>).
+    types: only messages of these names, the others skipped by their header's id without
+    being decoded (a reader that needs a few kinds of a long log: decoding is most of the
+    time)."""
     if dialect is None:
         from firmware_py.mavlink.dialect import aftc as dialect
     mav = dialect.MAVLink(None)
+    wanted = None if types is None else {i for i, cls in dialect.mavlink_map.items() if cls.msgname in types}
     for rec in iter_records(path):
+        if wanted is not None and _msgid(rec.frame) not in wanted:
+            continue
         try:
             msg = mav.decode(bytearray(rec.frame))
         except dialect.MAVError as e:
@@ -207,6 +214,13 @@ def messages(path: str | os.PathLike[str], *, dialect=None, bad: list | None = N
         msg._timestamp = rec.t_wall
         msg._link = rec.link
         yield msg
+
+
+def _msgid(frame: bytes) -> int:
+    """The message id in a frame's header (MAVLink 2: 24 bits at 7; 1: a byte at 5)."""
+    if frame[0] == 0xFD:
+        return frame[7] | frame[8] << 8 | frame[9] << 16
+    return frame[5]
 
 
 def is_tlog(path: str | os.PathLike[str], probe: int = 64) -> bool:
