@@ -176,7 +176,11 @@ def test_sigkilled_writer_leaves_a_readable_log(tmp_path, mode):
     assert child.returncode == -signal.SIGKILL
     seqs = [m.value for m in tlog.messages(path)]
     assert seqs == list(range(len(seqs))), "not a clean prefix"
-    must_have = max(n for n, t in reported if t <= t_kill - 0.5)     # written 0.5 s before the kill
+    # Written 0.5 s before the writer's last report: it ran on after them for twice its flush
+    # interval, so they were flushed. (Counted on the writer's own progress, not on the kill's
+    # wall time: on a loaded machine the writer may not run at all in its last half second.)
+    last = max(t for _, t in reported)
+    must_have = max((n for n, t in reported if t <= min(t_kill, last) - 0.5), default=0)
     assert len(seqs) >= must_have
     if mode == "idle":
         assert len(seqs) == 600
