@@ -89,6 +89,10 @@ def test_round_trip_through_our_reader_and_pymavlink(tmp_path):
                                              "ATTITUDE", "STATUSTEXT", "UNKNOWN_60000"]
     assert msgs[2].loss_estimate[1] == pytest.approx(0.4) and msgs[2].isolated_mask == 2
     assert msgs[4].text == "hello" and msgs[3]._link == 3
+    # only some types: the others skipped by id (MAVLink 2 and 1 headers), the rest the same
+    some = list(tlog.messages(path, types=frozenset({"ATTITUDE", "STATUSTEXT", "HEARTBEAT"})))
+    assert [m.get_type() for m in some] == ["HEARTBEAT", "ATTITUDE", "STATUSTEXT"]
+    assert [bytes(m.get_msgbuf()) for m in some] == [bytes(msgs[k].get_msgbuf()) for k in (0, 3, 4)]
 
     # pymavlink's own reader (mavlogfile, what mavlogdump and MAVProxy use), our dialect
     use_dialect()
