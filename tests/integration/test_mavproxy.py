@@ -225,7 +225,10 @@ def test_mavproxy_flies_a_mission_through_a_motor_fault(vehicle, tmp_path):
     armed = [bool(m.base_mode & ARMED) for m in msgs if m.get_type() == "HEARTBEAT"]
     assert True in armed and armed[-1] is False
     landed = [m.landed_state for m in msgs if m.get_type() == "EXTENDED_SYS_STATE"]
-    assert aftc.MAV_LANDED_STATE_IN_AIR in landed and landed[-1] == aftc.MAV_LANDED_STATE_ON_GROUND
+    # (failed once in a full run, passed alone and under load: the message says what was logged)
+    assert aftc.MAV_LANDED_STATE_IN_AIR in landed and landed[-1] == aftc.MAV_LANDED_STATE_ON_GROUND, (
+        f"EXTENDED_SYS_STATE landed states in MAVProxy's log, in order of first appearance: "
+        f"{dict.fromkeys(landed)}; {len(landed)} of them among {len(msgs)} messages")
     top = max(m.relative_alt for m in msgs if m.get_type() == "GLOBAL_POSITION_INT") / 1000
     assert top == pytest.approx(SQUARE.height, abs=0.5)
     fault = [m for m in msgs if m.get_type() == "AFTC_FAULT_STATUS"]

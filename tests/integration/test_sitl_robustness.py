@@ -821,19 +821,26 @@ def test_gcs_heartbeat_lost_in_flight_lands(tmp_path):
     with sitl(tmp_path, ap_args=("--param", "FS_GCS_TIMEOUT=1", "--param", "FS_GCS_ACTION=2")) as s:
         s.heartbeat()
         takeoff(s)
-        # heartbeats at 5 Hz for 3 s of wall time: the link is up, the vehicle holds
+        # heartbeats at 5 Hz for 3 s of wall time, and until a HEARTBEAT and a vehicle time
+        # have come after them (bounded): the link is up, the vehicle holds. Read while still
+        # heartbeating: a read after the silence began would discard the text awaited below.
         t_end = time.monotonic() + 3.0
-        texts = []
-        while time.monotonic() < t_end:
+        texts, hb, t_up = [], None, None
+        while time.monotonic() < t_end or hb is None or t_up is None:
+            assert time.monotonic() < t_end + 20.0, "no HEARTBEAT or AFTC_FAULT_STATUS while heartbeating"
             s.heartbeat()
             t_last_heartbeat = time.monotonic()
-            m = s.recv(["STATUSTEXT", "HEARTBEAT"], timeout=0.2)
-            if m is not None and m.get_type() == "STATUSTEXT":
+            m = s.recv(["STATUSTEXT", "HEARTBEAT", "AFTC_FAULT_STATUS"], timeout=0.2)
+            if m is None:
+                continue
+            if m.get_type() == "STATUSTEXT":
                 texts.append(m.text)
+            elif m.get_type() == "HEARTBEAT":
+                hb = m if time.monotonic() >= t_end - 1.0 else hb
+            else:
+                t_up = m.time_usec * 1e-6
         assert not [t for t in texts if t.startswith("GCS link lost")], texts
-        hb = s.recv("HEARTBEAT", timeout=5.0)
         assert hb.custom_mode == hold and hb.base_mode & ARMED_FLAG
-        t_up = s.sim_time()
         # then silence
         lost = statustext(s, "GCS link lost: land", timeout=10.0)
         assert lost is not None
