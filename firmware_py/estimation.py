@@ -87,7 +87,7 @@ class StateEstimation:
         s = estimator_state
         st = self.ekf.state.st[0]
         return {"t_imu": float(st[s.S_T_IMU]), "t_gps": float(st[s.S_T_GPS]), "t_baro": float(st[s.S_T_BARO]),
-                "t_mag": float(st[s.S_T_MAG]), "t_gps_fused": float(st[s.S_T_GPS_FUSED]),
+                "t_mag": float(st[s.S_T_MAG]), "t_gps_fused": self.t_gps_fused,
                 "trf_gps_vel": float(st[s.S_TRF_GPS_VEL]), "trf_gps_pos_horiz": float(st[s.S_TRF_GPS_POS_H]),
                 "trf_gps_pos_vert": float(st[s.S_TRF_GPS_POS_V]), "trf_baro": float(st[s.S_TRF_BARO]),
                 "trf_mag": float(st[s.S_TRF_MAG])}

@@ -268,20 +268,20 @@ def step6_vehicle(i, S, W, W_cmd, faults, status, bp, WIND, F_SPEC, physics, scr
         if status[i] == CRASHED:
             break
         gx, gy, gz = gx + S[i, S_VX] - vx, gy + S[i, S_VY] - vy, gz + S[i, S_VZ] - vz
-    if status[i] == LANDED:
-        # Held by the ground: thrust + normal force carry the weight (g up, in the body frame),
-        # and the velocity change the ground made (a touchdown's impulse, friction braking a slide).
-        r = rotation(S[i])
-        for k in range(3):
-            F_SPEC[i, k] = r[6 + k] * bp[BP_G]
+    landed = status[i] == LANDED
+    if landed:
+        # the whole period's velocity change is the ground's (a touchdown's impulse, friction
+        # braking a slide): the rest is the weight, carried by thrust and normal force
         gx, gy, gz = S[i, S_VX] - v0x, S[i, S_VY] - v0y, S[i, S_VZ] - v0z
     else:
         specific_force(S[i], w, EFF[i], bp, WIND[i], F_SPEC[i])
-    if status[i] != CRASHED and (gx != 0.0 or gy != 0.0 or gz != 0.0):
-        # The ground's impulse is a contact force the accelerometer feels (the legs stopping
-        # a fall or a slide): its mean over the period, in the body frame.
+    if landed or (status[i] != CRASHED and (gx != 0.0 or gy != 0.0 or gz != 0.0)):
+        # Held by the ground, g up in the body frame; and the ground's impulse, a contact force
+        # the accelerometer feels (the legs stopping a fall or a slide), its mean over the period.
         r = rotation(S[i])
         for k in range(3):
+            if landed:
+                F_SPEC[i, k] = r[6 + k] * bp[BP_G]
             F_SPEC[i, k] += (r[k] * gx + r[3 + k] * gy + r[6 + k] * gz) / dt
 
 

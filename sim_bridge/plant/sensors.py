@@ -263,11 +263,10 @@ def _rt_r(p, r, a, b):
 
 
 @kernel
-def _mean_rates(t_usec, x, st):
-    """The body rates the gyro reads at t_usec: Log(R_prev^T R) / dt since the last sample,
-    or the state's rates (the first sample, a gap beyond MEAN_RATE_MAX_DT_US, time going
-    back). Keeps this sample's attitude and time for the next."""
-    r = _rot_zyx(x[X_PHI], x[X_THETA], x[X_PSI])
+def _mean_rates(t_usec, x, r, st):
+    """The body rates the gyro reads at t_usec, r the attitude then (_rot_zyx): Log(R_prev^T
+    R) / dt since the last sample, or the state's rates (the first sample, a gap beyond
+    MEAN_RATE_MAX_DT_US, time going back). Keeps this sample's attitude and time for the next."""
     wx, wy, wz = x[X_P], x[X_Q], x[X_R]
     dt_us = t_usec - st[ST_IMU_T]
     if st[ST_IMU_T] >= 0.0 and 0.0 < dt_us <= MEAN_RATE_MAX_DT_US:
@@ -287,8 +286,8 @@ def _mean_rates(t_usec, x, st):
 
 
 @kernel
-def _imu(t_usec, x, f_body, coef, st, out, nrm, cur):
-    wx, wy, wz = _mean_rates(t_usec, x, st)
+def _imu(t_usec, x, r, f_body, coef, st, out, nrm, cur):
+    wx, wy, wz = _mean_rates(t_usec, x, r, st)
     out[O_GYRO] = wx + st[ST_GYRO_T0] + st[ST_GYRO_B] + coef[C_GYRO_STD] * nrm[cur]
     out[O_GYRO + 1] = wy + st[ST_GYRO_T0 + 1] + st[ST_GYRO_B + 1] + coef[C_GYRO_STD] * nrm[cur + 1]
     out[O_GYRO + 2] = wz + st[ST_GYRO_T0 + 2] + st[ST_GYRO_B + 2] + coef[C_GYRO_STD] * nrm[cur + 2]
@@ -300,15 +299,12 @@ def _imu(t_usec, x, f_body, coef, st, out, nrm, cur):
 
 
 @kernel
-def _mag(x, coef, st, out, nrm, cur):
-    """Earth's field (ENU) into body FLU: b = R^T w, R = Rz(psi) Ry(theta) Rx(phi)."""
-    sph, cph = math.sin(x[X_PHI]), math.cos(x[X_PHI])
-    sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
-    sps, cps = math.sin(x[X_PSI]), math.cos(x[X_PSI])
+def _mag(r, coef, st, out, nrm, cur):
+    """Earth's field (ENU) into body FLU: b = R^T w, r = R row by row (_rot_zyx)."""
     we, wn, wu = coef[C_MAG_E], coef[C_MAG_N], coef[C_MAG_U]
-    bx = cps * cth * we + sps * cth * wn - sth * wu
-    by = (cps * sth * sph - sps * cph) * we + (sps * sth * sph + cps * cph) * wn + cth * sph * wu
-    bz = (cps * sth * cph + sps * sph) * we + (sps * sth * cph - cps * sph) * wn + cth * cph * wu
+    bx = r[0] * we + r[3] * wn + r[6] * wu
+    by = r[1] * we + r[4] * wn + r[7] * wu
+    bz = r[2] * we + r[5] * wn + r[8] * wu
     out[O_MAG] = bx + st[ST_MAG_B] + coef[C_MAG_STD] * nrm[cur]
     out[O_MAG + 1] = by + st[ST_MAG_B + 1] + coef[C_MAG_STD] * nrm[cur + 1]
     out[O_MAG + 2] = bz + st[ST_MAG_B + 2] + coef[C_MAG_STD] * nrm[cur + 2]
@@ -390,9 +386,10 @@ def sensor_step(t_usec, x, f_body, coef, st, out, nrm, cur):
     if cur + N_IMU + N_MAG * int(mag) + N_BARO * int(baro) + N_GPS * int(gps) > nrm.shape[0]:
         return -1
     fields = FIELDS_IMU
-    cur = _imu(t_usec, x, f_body, coef, st, out, nrm, cur)
+    r = _rot_zyx(x[X_PHI], x[X_THETA], x[X_PSI])        # the gyro's and the magnetometer's
+    cur = _imu(t_usec, x, r, f_body, coef, st, out, nrm, cur)
     if _due(t_usec, st, ST_NEXT_MAG, coef[C_MAG_PERIOD]):
-        cur = _mag(x, coef, st, out, nrm, cur)
+        cur = _mag(r, coef, st, out, nrm, cur)
         fields |= FIELDS_MAG
     if _due(t_usec, st, ST_NEXT_BARO, coef[C_BARO_PERIOD]):
         cur = _baro(x, coef, st, out, nrm, cur)
