@@ -74,6 +74,13 @@ class StateEstimation:
         return self.ekf.estimator_status()
 
     @property
+    def specific_force(self) -> np.ndarray:
+        """The last IMU sample's specific force, bias-corrected, in the world frame (ENU,
+        m/s^2): what the residual fault detector measures thrust with."""
+        st = self.ekf.state.st[0]
+        return st[estimator_state.S_AWX:estimator_state.S_AWX + 3]
+
+    @property
     def t_gps_fused(self) -> float:
         """The estimator's time of the last GPS fix it fused (NaN never): the GPS failsafe's
         input every control period (health_inputs has it too, in a dict)."""

@@ -133,6 +133,7 @@ class Vehicle:
         self._w = np.zeros(4)
         self._diag = np.zeros((1, ND))
         self._X = np.zeros((1, NX))
+        self._ACC = np.full((1, 3), np.nan)      # the estimator's specific force (NaN on the exact state)
         self._REF = np.zeros((1, NREF))
         self._W = np.zeros((1, 4))
         self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
@@ -162,8 +163,10 @@ class Vehicle:
         tau = self.t - self._path_t0
         self._ref = self._path.ref(tau)
         self._X[0] = x
+        if self.estimation is not None:
+            self._ACC[0] = self.estimation.specific_force
         self._REF[0] = self._ref
-        self.core.step(self.cstate, self._X, self._REF, self.t, self._W, self._diag)
+        self.core.step(self.cstate, self._X, self._ACC, self._REF, self.t, self._W, self._diag)
         self._w[:] = self._W[0]
         self._progress(tau)
         self._landing_check(x)
@@ -224,7 +227,7 @@ class Vehicle:
         and import what the navigator imports on first use (scipy.interpolate, 0.5 s, for a
         curved mission), so that no control period of a flight pays for either."""
         import scipy.interpolate  # noqa: F401
-        self.core.step(CoreState.new(1), np.zeros((1, NX)), np.zeros((1, NREF)), 0.0,
+        self.core.step(CoreState.new(1), np.zeros((1, NX)), np.full((1, 3), np.nan), np.zeros((1, NREF)), 0.0,
                        np.zeros((1, 4)), np.zeros((1, ND)))
 
     def _progress(self, tau: float) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 from firmware_py.core.calibration import load_calibration
 
 RECONFIG_MODES = ("none", "addition", "scaling")
-FDI_METHODS = ("inversion", "polynomial")
+FDI_METHODS = ("inversion", "polynomial", "residual")
 
 # Layout of the packed vector (compile-time constants in the kernels).
 C0, K0, KI0, PHI0, IMAX0 = 0, 4, 8, 12, 16        # SMC, 4 channels each
@@ -23,7 +23,8 @@ KP0, KD0 = 20, 23                                # position PD, x y z
 FF, ANGMAX = 26, 27
 OL0, OK0, ODL0 = 28, 34, 40                      # observer L, K, delta, 6 channels each
 FDI_THR, FDI_PERSIST, FDI_MINALT, FDI_TAU, RECONF, FMAX, FDI_METHOD, FDI_DELAY = range(46, 54)
-NCP = 54
+FDI_MTAU, FDI_BTAU, FDI_CK, FDI_CH, FDI_RTAU, FDI_EXC = range(54, 60)   # the residual detector's (fdi.py)
+NCP = 60
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,15 @@ class CoreConfig:
     fdi_filter_s: float = 0.02                  # low-pass of the loss estimate
     fdi_arm_delay_s: float = 1.0                # airborne this long before FDI starts
     fdi_method: str = "inversion"
+    # The residual detector (fdi_method "residual", fdi.py): its model of the motors' lag,
+    # its signals' low-pass, the time constant of each motor's learned baseline, the CUSUM's
+    # drift and threshold.
+    fdi_motor_tau_s: float = 0.03
+    fdi_residual_filter_s: float = 0.025
+    fdi_manoeuvre_band: float = 2.5
+    fdi_baseline_s: float = 5.0
+    fdi_cusum_drift: float = 0.08
+    fdi_cusum_h: float = 0.004
     reconfig: str = "addition"
     max_applied_loss: float = 0.95
     # Polynomial loss map per motor, highest power first; None: the bundled calibration
@@ -152,6 +162,12 @@ class CoreConfig:
         v[FMAX] = self.max_applied_loss
         v[FDI_METHOD] = FDI_METHODS.index(self.fdi_method)
         v[FDI_DELAY] = self.fdi_arm_delay_s
+        v[FDI_MTAU] = self.fdi_motor_tau_s
+        v[FDI_RTAU] = self.fdi_residual_filter_s
+        v[FDI_EXC] = self.fdi_manoeuvre_band
+        v[FDI_BTAU] = self.fdi_baseline_s
+        v[FDI_CK] = self.fdi_cusum_drift
+        v[FDI_CH] = self.fdi_cusum_h
         return v
 
     def poly_matrix(self) -> np.ndarray:

@@ -9,23 +9,56 @@ Two estimators of the loss F_i of each motor:
   polynomial (the paper's, §III-B): F_i = p_i(v_i), v_i the injection on the axis
     motor i acts on with the sign its loss gives (motors 1, 3: pitch; 2, 4: roll),
     p_i fitted by `aftc calibrate` on flights with known injected faults.
+  residual (the IMU's, after the Delft loss-of-effectiveness estimators): the wrench the
+    IMU measures (thrust-axis specific force; angular acceleration from the gyro) against
+    the wrench the model gives for the rotor speeds a first-order motor model makes of the
+    commands, both through the same low-pass; the deficit is inverted per rotor as above into
+    an effectiveness eta_i, and each motor is judged *relative to the other three*:
+      r_k = 1 - eta_k / mean(eta_j, j != k)
+    so that a uniform deficit (a heavier vehicle, a weaker battery, a wrong thrust
+    coefficient) moves no r_k: it is the common mode, estimated as the thrust scale
+    (residual_thrust_scale) and not a motor fault. A learned baseline per motor takes out
+    what stays (per-motor scatter, a CoM offset); a CUSUM on r_k - baseline isolates.
 Detection: a motor's filtered estimate above the threshold for the persistence
-time isolates it; the first isolation is the detection. FDI runs only airborne.
+time isolates it (the residual method: its CUSUM above FDI_CUSUM_H); the first isolation
+is the detection. FDI runs only airborne.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from firmware_py.airframe import B, D, IX, IY, IZ, L, M
-from firmware_py.core.config import (FDI_DELAY, FDI_MINALT, FDI_PERSIST, FDI_TAU, FDI_THR, FMAX)
+import math
+
+from firmware_py.airframe import B, D, G, IX, IY, IZ, L, M
+from firmware_py.core.config import (FDI_BTAU, FDI_CH, FDI_CK, FDI_DELAY, FDI_METHOD, FDI_MINALT, FDI_MTAU,
+                                     FDI_EXC, FDI_PERSIST, FDI_RTAU, FDI_TAU, FDI_THR, FMAX)
 from firmware_py.core.jit import kernel
-from firmware_py.core.quad_model import attitude_trig
-from firmware_py.core.state import X_Z
+from firmware_py.core.quad_model import attitude_trig, derivative
+from firmware_py.core.state import X_P, X_Q, X_R, X_VX, X_VY, X_VZ, X_Z
 
 # Columns of the FDI state (`fdi_update`'s state, CoreState.fdi): detected (0 or 1), the time
 # of detection, the time airborne (FDI starts after cp[FDI_DELAY] of it).
 DETECTED, T_DETECT, AIRBORNE_S = range(3)
 NFDI = 3
+
+# Columns of the residual detector's memory (CoreState.det).
+R_W = 0          # the motors' modelled speeds, a first-order lag of the commands (4)
+# Eight signals through the same two-pole low-pass (two first-order stages, R_F1 then R_F2):
+# body rates (3), measured specific force along the thrust axis (1), modelled thrust
+# acceleration and angular accelerations (4). Two poles: the rates are differentiated.
+F_RATE, F_ACC, F_MOD = 0, 3, 4
+NF = 8
+R_F1 = 4
+R_F2 = R_F1 + NF
+R_V = R_F2 + NF  # last velocity (3): the specific force from the velocity, on the exact state
+R_BASE = R_V + 3 # each motor's learned baseline relative loss (4)
+R_SCALE = R_BASE + 4  # the common mode: thrust scale, measured over modelled (1)
+R_BAND = R_SCALE + 1   # the model's uncertainty in loss units, from the manoeuvre (1)
+R_READY = R_BAND + 1   # 0 until the filters hold a first sample
+NDET = R_READY + 1
+RESIDUAL = 2     # FDI_METHOD of the residual detector (config.FDI_METHODS)
+BAND_HOLD_S = 0.25   # the uncertainty band decays this slowly after a manoeuvre (the filters ring)
+ESTIMATE_TAU_S = 0.3  # an isolated motor's loss estimate: low-passed over this
 
 # Sign of the injection on its axis when motor i loses effectiveness.
 POLY_AXIS = (4, 3, 4, 3)          # injection channel: q for motors 1, 3; p for 2, 4
@@ -34,15 +67,23 @@ OBSERVABLE_W2 = 100.0**2          # (rad/s)^2: below this a rotor's loss is not 
 
 
 @kernel
-def loss_by_inversion(inj, x, w, af, out):
+def thrust_axis(x):
+    """The body z axis in the world, n = R e_z, of state x."""
     sph, cph, sth, cth, sps, cps = attitude_trig(x)
-    n0 = sps * sph + cps * sth * cph
-    n1 = -cps * sph + sps * sth * cph
-    n2 = cth * cph
-    du1 = af[M] * (n0 * inj[0] + n1 * inj[1] + n2 * inj[2])
-    du2 = af[IX] * inj[3]
-    du3 = af[IY] * inj[4]
-    du4 = af[IZ] * inj[5]
+    return sps * sph + cps * sth * cph, -cps * sph + sps * sth * cph, cth * cph
+
+
+@kernel
+def loss_by_inversion(inj, x, w, af, out):
+    n0, n1, n2 = thrust_axis(x)
+    loss_of_deficit(af[M] * (n0 * inj[0] + n1 * inj[1] + n2 * inj[2]), af[IX] * inj[3], af[IY] * inj[4],
+                    af[IZ] * inj[5], w, af, out)
+
+
+@kernel
+def loss_of_deficit(du1, du2, du3, du4, w, af, out):
+    """Loss per rotor F_i = -(Gamma^-1 dU)_i / w_i^2 of a control deficit dU (what the vehicle
+    does less what the model gives, in U's units) at rotor speeds w."""
     # Gamma^-1 du, as allocation's inverse (eqs 33-36)
     t = du1 / (4 * af[B])
     r2 = du2 / (2 * af[B] * af[L])
@@ -61,6 +102,84 @@ def loss_by_inversion(inj, x, w, af, out):
 
 
 @kernel
+def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
+    """The residual detector's period: each motor's loss relative to the other three (out,
+    NaN where unobservable or before the first sample), from the measured state x, the
+    specific force acc (world, m/s^2, gravity out; NaN: from the velocity's change, as on the
+    exact state) and the command w_cmd the rotors followed over the period."""
+    n0, n1, n2 = thrust_axis(x)
+    if acc[0] == acc[0]:
+        fn = n0 * acc[0] + n1 * acc[1] + n2 * acc[2]
+    else:
+        fn = (n0 * (x[X_VX] - det[R_V]) + n1 * (x[X_VY] - det[R_V + 1])
+              + n2 * (x[X_VZ] - det[R_V + 2] + af[G] * dt)) / dt
+    det[R_V], det[R_V + 1], det[R_V + 2] = x[X_VX], x[X_VY], x[X_VZ]
+    tau = cp[FDI_MTAU]
+    lag = math.exp(-dt / tau) if tau > 0.0 else 0.0
+    first = det[R_READY] == 0.0
+    for i in range(4):
+        det[R_W + i] = w_cmd[i] if first else w_cmd[i] + (det[R_W + i] - w_cmd[i]) * lag
+    w = det[R_W:R_W + 4]
+    derivative(x, w, ones, af, a)
+    thrust_acc = af[B] * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3]) / af[M]
+    k = 1.0 if first else dt / (cp[FDI_RTAU] + dt)
+    # the angular acceleration of the filtered rates is the filtered angular acceleration
+    r0, r1, r2 = det[R_F2 + F_RATE], det[R_F2 + F_RATE + 1], det[R_F2 + F_RATE + 2]
+    u = (x[X_P], x[X_Q], x[X_R], fn, thrust_acc, a[X_P], a[X_Q], a[X_R])
+    for j in range(NF):
+        det[R_F1 + j] += k * (u[j] - det[R_F1 + j])
+        det[R_F2 + j] += k * (det[R_F1 + j] - det[R_F2 + j])
+    if first:
+        det[R_READY] = 1.0
+        for i in range(4):
+            out[i] = np.nan
+        return
+    f = det[R_F2:R_F2 + NF]
+    ap = (f[F_RATE] - r0) / dt
+    aq = (f[F_RATE + 1] - r1) / dt
+    ar = (f[F_RATE + 2] - r2) / dt
+    # The model is least sure when the vehicle manoeuvres hard (inertia scatter, motor lag):
+    # the band is FDI_EXC_K of the angular acceleration's share of a rotor's effectiveness,
+    # held and decaying over BAND_HOLD_S. The acceleration is the one the IMU and the model
+    # agree on, per axis the smaller of the two: at a corner both are large; at a loss the
+    # vehicle tips before the controller answers, and then the model's is the fault's own.
+    mp = min(abs(ap), abs(f[F_MOD + 1]))
+    mq = min(abs(aq), abs(f[F_MOD + 2]))
+    mr = min(abs(ar), abs(f[F_MOD + 3]))
+    w2 = 0.25 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+    if w2 > OBSERVABLE_W2:
+        band = cp[FDI_EXC] * (math.sqrt((af[IX] * mp) ** 2 + (af[IY] * mq) ** 2) / (2.0 * af[B] * af[L])
+                              + af[IZ] * mr / (4.0 * af[D])) / w2
+    else:
+        band = 1.0
+    det[R_BAND] = max(band, det[R_BAND] * math.exp(-dt / BAND_HOLD_S))
+    loss_of_deficit(af[M] * (f[F_ACC] - f[F_MOD]), af[IX] * (ap - f[F_MOD + 1]),
+                    af[IY] * (aq - f[F_MOD + 2]), af[IZ] * (ar - f[F_MOD + 3]), w, af, out)
+    # relative to the other three: the common mode is no motor's fault. The others' common
+    # effectiveness is their thrust-weighted mean (what they deliver over what they were
+    # commanded), which a rotor near zero speed, its own estimate noisy, hardly moves.
+    total = 0.0
+    total_w2 = 0.0
+    worst = 0
+    for i in range(4):
+        out[i] = 1.0 - out[i]                     # effectiveness eta_i
+        q = w[i] * w[i]
+        total += out[i] * q
+        total_w2 += q
+        if out[i] < out[worst]:
+            worst = i
+    if not total == total:                        # a rotor near zero: nothing to compare
+        for i in range(4):
+            out[i] = np.nan
+        return
+    det[R_SCALE] = (total - out[worst] * w[worst] ** 2) / (total_w2 - w[worst] ** 2)
+    for i in range(4):
+        q = w[i] * w[i]
+        others = (total - out[i] * q) / (total_w2 - q)
+        out[i] = 1.0 - out[i] / others if others > 0.05 else np.nan
+
+
+@kernel
 def loss_by_polynomial(inj, poly, out):
     for i in range(4):
         v = max(POLY_SIGN[i] * inj[POLY_AXIS[i]], 0.0)
@@ -71,10 +190,12 @@ def loss_by_polynomial(inj, poly, out):
 
 
 @kernel
-def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
+def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied, det):
     """Filter, detect, isolate. state = [detected, t_detect, airborne_time] (in place, NFDI).
 
-    Writes the loss the reconfiguration may use into f_applied.
+    Writes the loss the reconfiguration may use into f_applied. The residual method's f_raw
+    is filtered already; its f_filt is f_raw less the motor's baseline, learned while every
+    CUSUM (timers) is at zero and nothing is detected, and its timers are the CUSUMs.
     """
     enabled = x[X_Z] > cp[FDI_MINALT]
     if enabled:
@@ -82,16 +203,40 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied):
     else:
         state[AIRBORNE_S] = 0.0
     enabled = enabled and state[AIRBORNE_S] >= cp[FDI_DELAY]
+    residual = cp[FDI_METHOD] == RESIDUAL
     alpha = dt / (cp[FDI_TAU] + dt)
+    quiet = state[DETECTED] == 0.0
+    for i in range(4):
+        quiet = quiet and timers[i] == 0.0
+    # the baseline is a running mean of the first FDI_BASE_TAU enabled, then a low-pass of it
+    learn = dt / (min(cp[FDI_BTAU], max(state[AIRBORNE_S] - cp[FDI_DELAY], 0.0)) + dt)
     for i in range(4):
         if enabled:
-            if not np.isnan(f_raw[i]):
-                f_filt[i] += alpha * (f_raw[i] - f_filt[i])
-            if f_filt[i] > cp[FDI_THR]:
-                timers[i] += dt
+            if residual:
+                trip = False
+                if not np.isnan(f_raw[i]):      # a NaN (a rotor near zero) holds everything
+                    d = f_raw[i] - det[R_BASE + i]
+                    if not isolated[i]:
+                        f_filt[i] = d
+                    else:
+                        # the isolated motor's loss, for the reconfiguration and the
+                        # ground: averaged over ESTIMATE_TAU_S
+                        f_filt[i] += dt / (ESTIMATE_TAU_S + dt) * (d - f_filt[i])
+                    if quiet and det[R_BAND] < 0.5 * cp[FDI_CK]:
+                        det[R_BASE + i] += learn * f_filt[i]
+                    timers[i] = max(timers[i] + (d - cp[FDI_CK] - det[R_BAND]) * dt, 0.0)
+                    trip = timers[i] >= cp[FDI_CH]
             else:
-                timers[i] = 0.0
-            if timers[i] >= cp[FDI_PERSIST] and not isolated[i]:
+                if not np.isnan(f_raw[i]):
+                    f_filt[i] += alpha * (f_raw[i] - f_filt[i])
+                if f_filt[i] > cp[FDI_THR]:
+                    timers[i] += dt
+                else:
+                    timers[i] = 0.0
+                trip = timers[i] >= cp[FDI_PERSIST]
+            if residual and state[DETECTED] != 0.0 and not isolated[i]:
+                trip = False                 # one motor: a lost rotor upsets the others' ratios
+            if trip and not isolated[i]:
                 isolated[i] = True
                 if state[DETECTED] == 0.0:
                     state[DETECTED] = 1.0

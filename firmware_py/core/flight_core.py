@@ -19,7 +19,8 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
-from firmware_py.core.fdi import NFDI, fdi_update, loss_by_inversion, loss_by_polynomial
+from firmware_py.core.fdi import (NDET, NFDI, R_SCALE, RESIDUAL, fdi_update, loss_by_inversion, loss_by_polynomial,
+                                  loss_by_residual)
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import VEL, injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
@@ -35,7 +36,9 @@ D_FRAW = 13      # raw loss estimate, 4
 D_FAPP = 17      # loss used by the reconfiguration, 4
 D_S = 21         # sliding variables, 4
 D_FFILT = 25     # filtered loss estimate (what detection looks at), 4
-ND = 29
+D_SCALE = 29     # the residual detector's thrust scale (1: as modelled; NaN other methods)
+D_STAT = 30      # each motor's test statistic, 4: its CUSUM (residual), its time above FDI_THR (others)
+ND = 34
 
 
 class CoreState(NamedTuple):
@@ -50,12 +53,14 @@ class CoreState(NamedTuple):
     timers: np.ndarray     # (N, 4) time above threshold
     isolated: np.ndarray   # (N, 4) bool, latched
     fdi: np.ndarray        # (N, NFDI) [detected, t_detect, airborne time] (fdi.py)
+    det: np.ndarray        # (N, NDET) the residual detector's filters and baselines (fdi.py R_*)
 
     @classmethod
     def new(cls, n: int) -> "CoreState":
         return cls(np.zeros((n, 4)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, NX)),
                    np.zeros((n, 4)), np.zeros(n, dtype=np.bool_), np.zeros((n, 4)),
-                   np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, NFDI)))
+                   np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, NFDI)),
+                   np.zeros((n, NDET)))
 
     def copy(self) -> "CoreState":
         return CoreState(*(a.copy() for a in self))
@@ -64,8 +69,8 @@ class CoreState(NamedTuple):
 # Position of each array in a CoreState. A kernel reads them as cs[CS_INTEG], ..., never as
 # cs.integ or by unpacking: in a prange body numba dropped writes made through those (jit.py).
 (CS_INTEG, CS_V_EST, CS_E, CS_X_PREV, CS_W_PREV, CS_STARTED, CS_F_FILT, CS_TIMERS, CS_ISOLATED,
- CS_FDI) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
-                                         "f_filt", "timers", "isolated", "fdi"))
+ CS_FDI, CS_DET) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
+                                                 "f_filt", "timers", "isolated", "fdi", "det"))
 
 
 @kernel
@@ -76,9 +81,11 @@ def scratch():
 
 
 @kernel
-def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
-    """One period of vehicle i: measured state x (NX) and reference ref (NREF) in, W_out[i] out.
-    cs is the batch's CoreState (N, ...); cp is this vehicle's configuration vector."""
+def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
+    """One period of vehicle i: measured state x (NX), specific force acc (3: world ENU, the
+    estimator's bias-corrected accelerometer; NaN on the exact state) and reference ref (NREF)
+    in, W_out[i] out. cs is the batch's CoreState (N, ...); cp is this vehicle's configuration
+    vector."""
     integ = cs[CS_INTEG]
     v_est = cs[CS_V_EST]
     e = cs[CS_E]
@@ -89,6 +96,7 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     timers = cs[CS_TIMERS]
     isolated = cs[CS_ISOLATED]
     fdi = cs[CS_FDI]
+    det = cs[CS_DET]
     ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
     mode = int(cp[RECONF])
     # 1. observer
@@ -101,11 +109,14 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         started[i] = True
     injection(e[i], cp, inj)
     # 2. FDI
-    if cp[FDI_METHOD] == 1.0:
+    method = cp[FDI_METHOD]
+    if method == RESIDUAL:
+        loss_by_residual(x, acc, w_prev[i], det[i], cp, af, dt, ones, a0, f_raw)
+    elif method == 1.0:
         loss_by_polynomial(inj, poly, f_raw)
     else:
         loss_by_inversion(inj, x, w_prev[i], af, f_raw)
-    fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app)
+    fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app, det[i])
     # 3. control
     phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
     att[0] = phi_d
@@ -127,6 +138,8 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         diag[i, D_FAPP + j] = f_app[j]
         diag[i, D_S + j] = s[j]
         diag[i, D_FFILT + j] = f_filt[i, j]
+        diag[i, D_STAT + j] = timers[i, j]
+    diag[i, D_SCALE] = det[i, R_SCALE] if method == RESIDUAL else np.nan
     for j in range(3):
         diag[i, D_ATT + j] = att[j]
     for j in range(6):
@@ -136,10 +149,10 @@ def core_vehicle(i, x, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
 
 
 @vehicle_loop
-def _core_step(X, REF, t, dt, CP, af, poly, cs, W_out, diag):
+def _core_step(X, ACC, REF, t, dt, CP, af, poly, cs, W_out, diag):
     scr = scratch()
     for i in range(X.shape[0]):            # each vehicle its own gains and settings
-        core_vehicle(i, X[i], REF[i], t, dt, CP[i], af, poly, cs, W_out, diag, scr)
+        core_vehicle(i, X[i], ACC[i], REF[i], t, dt, CP[i], af, poly, cs, W_out, diag, scr)
 
 
 class FlightCore:
@@ -174,11 +187,13 @@ class FlightCore:
             return self.CP
         raise ValueError(f"{self.CP.shape[0]} configurations for {n} vehicles")
 
-    def step(self, state: CoreState, X: np.ndarray, REF: np.ndarray, t: float,
+    def step(self, state: CoreState, X: np.ndarray, ACC: np.ndarray, REF: np.ndarray, t: float,
              W_out: np.ndarray, diag: np.ndarray) -> None:
+        """One period of every vehicle: X (N, NX) measured states, ACC (N, 3) specific forces
+        (world; NaN rows on the exact state), REF (N, NREF) references."""
         # A plain tuple of the arrays: numba types one in C, a NamedTuple in Python (~2 µs a call);
         # made once per state (tuple() costs ~0.2 µs, a tenth of a period's dispatch)
         if state is not self._state:
             self._state, self._arrays = state, tuple(state)
-        _core_step(X, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly,
+        _core_step(X, ACC, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly,
                    self._arrays, W_out, diag)

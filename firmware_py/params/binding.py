@@ -52,6 +52,10 @@ def _core_values(config: CoreConfig) -> dict[str, Value]:
     out |= {"FDI_THR": config.fdi_threshold, "FDI_PERSIST": config.fdi_persistence_s,
             "FDI_MIN_ALT": config.fdi_min_alt_m, "FDI_FILT": config.fdi_filter_s,
             "FDI_ARM_DELAY": config.fdi_arm_delay_s, "FDI_METHOD": FDI_METHODS.index(config.fdi_method),
+            "FDI_MOTOR_TAU": config.fdi_motor_tau_s, "FDI_RES_FILT": config.fdi_residual_filter_s,
+            "FDI_EXC_K": config.fdi_manoeuvre_band,
+            "FDI_BASE_TAU": config.fdi_baseline_s,
+            "FDI_CUSUM_K": config.fdi_cusum_drift, "FDI_CUSUM_H": config.fdi_cusum_h,
             "RECONF_MODE": RECONFIG_MODES.index(config.reconfig),
             "RECONF_MAX_LOSS": config.max_applied_loss}
     return out
@@ -116,7 +120,10 @@ def core_config_from(values: Mapping[str, Value]) -> CoreConfig:
         obs_delta=(v["SMO_D_VEL"],) * 3 + (v["SMO_D_RATE"],) * 3,
         fdi_threshold=v["FDI_THR"], fdi_persistence_s=v["FDI_PERSIST"], fdi_min_alt_m=v["FDI_MIN_ALT"],
         fdi_filter_s=v["FDI_FILT"], fdi_arm_delay_s=v["FDI_ARM_DELAY"],
-        fdi_method=FDI_METHODS[v["FDI_METHOD"]], reconfig=RECONFIG_MODES[v["RECONF_MODE"]],
+        fdi_method=FDI_METHODS[v["FDI_METHOD"]], fdi_motor_tau_s=v["FDI_MOTOR_TAU"],
+        fdi_residual_filter_s=v["FDI_RES_FILT"], fdi_manoeuvre_band=v["FDI_EXC_K"],
+        fdi_baseline_s=v["FDI_BASE_TAU"], fdi_cusum_drift=v["FDI_CUSUM_K"], fdi_cusum_h=v["FDI_CUSUM_H"],
+        reconfig=RECONFIG_MODES[v["RECONF_MODE"]],
         max_applied_loss=v["RECONF_MAX_LOSS"])
 
 

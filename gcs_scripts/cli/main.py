@@ -10,6 +10,7 @@ import json
 import sys
 from pathlib import Path
 
+from firmware_py.core.config import FDI_METHODS
 from firmware_py.errors import UserError      # also gcs_scripts.cli.main.UserError, as it was
 from firmware_py.files import write_atomic
 from gcs_scripts.cli.arg_types import number, positive
@@ -33,8 +34,9 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reconfig", choices=["none", "addition", "scaling"], default="addition")
     p.add_argument("--gains", default="default", metavar="NAME|FILE",
                    help="bundled gain set (default, table2, ...) or a JSON gains file")
-    p.add_argument("--fdi", choices=["inversion", "polynomial"], default="inversion",
-                   help="loss estimator: direct inversion (default) or the paper's polynomial")
+    p.add_argument("--fdi", choices=list(FDI_METHODS), default="inversion",
+                   help="loss estimator: inversion of the observer's injection (default), the paper's "
+                        "polynomial, or the IMU residual detector (docs/fdi.md)")
     p.add_argument("--paper-position-loop", action="store_true",
                    help="eq (37) as printed: PD without reference feed-forward")
     p.add_argument("--control-hz", type=positive, default=500.0)
@@ -140,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from gcs_scripts.cli import campaign as cmd_campaign
     from gcs_scripts.cli import fault as cmd_fault
+    from gcs_scripts.cli import fdi_bench as cmd_fdi_bench
     from gcs_scripts.cli import fly as cmd_fly
     from gcs_scripts.cli import mission as cmd_mission
     from gcs_scripts.cli import plot as cmd_plot
@@ -147,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     from gcs_scripts.cli import tune as cmd_tune
     cmd_tune.add_parser(sub)
     cmd_campaign.add_parser(sub)
+    cmd_fdi_bench.add_parser(sub)
     cmd_mission.add_parser(sub)
     cmd_fly.add_parser(sub)
     cmd_fault.add_parser(sub)

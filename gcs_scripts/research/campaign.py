@@ -206,21 +206,28 @@ def point_key(d: dict) -> Point:
                  int(d["motor"]), float(d["loss"]), int(d.get("world_seed", 0)))
 
 
-def parse_results(data: bytes) -> tuple[list[dict], int]:
+def _campaign_line_key(rec: dict) -> Point:
+    rec["settings"], rec["summary"]
+    return point_key(rec["point"])
+
+
+def parse_results(data: bytes, key: Callable[[dict], object] = _campaign_line_key,
+                  kind: str = "campaign") -> tuple[list[dict], int]:
     """The lines of a results file and the byte length they cover. A torn last line (a
-    kill mid-write: no newline, or not JSON) is left out; a bad line before it is an error."""
+    kill mid-write: no newline, or not JSON) is left out; a bad line before it is an error.
+    `key` reads a line's identity, raising on a line that is not one of this file's kind
+    (the campaign's by default; fdi_bench has its own)."""
     lines, good = [], 0
     pieces = data.split(b"\n")          # a line is written with its newline: the last piece is '' or torn
     for i, piece in enumerate(pieces[:-1]):
         if piece.strip():
             try:
                 rec = json.loads(piece)
-                point_key(rec["point"])
-                rec["settings"], rec["summary"]
+                key(rec)
             except (ValueError, KeyError, TypeError):
                 if i == len(pieces) - 2 and not pieces[-1]:
                     break                                   # the last line, damaged: dropped
-                raise ResultsError(f"line {i + 1} is not a campaign result") from None
+                raise ResultsError(f"line {i + 1} is not a {kind} result") from None
             lines.append(rec)
         good += len(piece) + 1
     return lines, good
@@ -245,19 +252,24 @@ def pending(points: Iterable[Point], lines: Iterable[dict], settings: dict) -> l
 
 class ResultsFile:
     """Append-only JSON lines, one flight per line, each written whole and flushed; one
-    campaign at a time (an exclusive lock)."""
+    writer at a time (an exclusive lock). lock=False reads it (no append), as a report does."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, key: Callable[[dict], object] = _campaign_line_key, lock: bool = True,
+                 kind: str = "campaign"):
         self.path = Path(path)
+        if not lock:
+            self._f = open(self.path, "rb")
+            self.lines, _ = parse_results(self._f.read(), key, kind)
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "a+b")
         try:
             fcntl.flock(self._f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._f.close()
-            raise ResultsError(f"{self.path}: another campaign is writing it") from None
+            raise ResultsError(f"{self.path}: another run is writing it") from None
         self._f.seek(0)
-        self.lines, good = parse_results(self._f.read())
+        self.lines, good = parse_results(self._f.read(), key, kind)
         if good < self._f.tell():                       # drop a torn tail before appending
             self._f.truncate(good)
 

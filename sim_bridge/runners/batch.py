@@ -30,7 +30,7 @@ import numpy as np
 from firmware_py.core.estimator import (GPS_EPH, GPS_EPV, GPS_POS, GPS_SACC, GPS_VEL, IMU_ACCEL, IMU_GYRO, NEW_BARO,
                                         NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, ES_ST, EkfState, ekf_converged, ekf_fuse_level,
                                         ekf_output, ekf_scratch, ekf_vehicle_step, wrap_pi)
-from firmware_py.core.estimator_state import DID_POS, NEC, S_ALIGNED
+from firmware_py.core.estimator_state import DID_POS, NEC, S_ALIGNED, S_AWX
 from firmware_py.core.fdi import DETECTED, T_DETECT
 from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
 from firmware_py.core.jit import big_kernel, kernel, on_threads, thread_loop
@@ -266,6 +266,7 @@ def _fly(lo, hi, span, refs, which, plant, core, cs, faults, draws, limits, outc
         escr = ekf_scratch()
         io = (np.zeros(NIMU), np.zeros(NGPS), np.zeros(3), np.zeros(NNEW, dtype=np.bool_))
         xm = np.empty(NX)
+        acc = np.full(3, np.nan)           # on the exact state: the core takes it from the velocity
         ref = np.empty(NREF)
         for k in range(k0, k1):
             if not alive[i] or (settling and settled[i]):
@@ -294,7 +295,10 @@ def _fly(lo, hi, span, refs, which, plant, core, cs, faults, draws, limits, outc
                         xm[j] = X[i, j] + std[i, j] * noise[i, k - k0, j]
                     else:
                         xm[j] = X[i, j]
-                core_vehicle(i, xm, ref, t, dt, CP[i], af, poly, cs, W_cmd, diag, cscr)
+                if sensed:
+                    for j in range(3):
+                        acc[j] = es[ES_ST][i, S_AWX + j]
+                core_vehicle(i, xm, acc, ref, t, dt, CP[i], af, poly, cs, W_cmd, diag, cscr)
                 if k % every == 0:
                     _log_row(i, k // every, log_x, log_ref, log_wc, log_w, log_d, log_eff, log_xe, X, ref,
                              W_cmd, W, diag, EFF, xm)

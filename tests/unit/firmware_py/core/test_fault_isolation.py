@@ -45,7 +45,7 @@ def test_firmware_never_reads_the_plant_truth_message():
 
 def test_core_step_takes_no_fault_input():
     params = list(inspect.signature(FlightCore.step).parameters)
-    assert params == ["self", "state", "X", "REF", "t", "W_out", "diag"]
+    assert params == ["self", "state", "X", "ACC", "REF", "t", "W_out", "diag"]
 
 
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])

@@ -74,7 +74,7 @@ def _fly(six_dof, traj, duration, start, af=AF, bp=None, hz=500.0):
     bp = _as_paper(BodyParams.from_airframe(af)).vector() if bp is None else bp
     log = np.empty((steps, NX))
     for k in range(steps):
-        core.step(cs, X, ref[k:k + 1], k * dt, W_cmd, diag)
+        core.step(cs, X, np.full((1, 3), np.nan), ref[k:k + 1], k * dt, W_cmd, diag)
         if six_dof:
             rb.step6(S, W, W_cmd, faults, flag, bp, WIND, F_SPEC, dt, 2, 3.0, 0.8)
             rb.paper_states(S, X)
