@@ -47,7 +47,7 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.config import CoreConfig
 from firmware_py.core.estimator_config import EstimatorConfig
-from firmware_py.core.fdi import DETECTED, T_DETECT
+from firmware_py.core.fdi import DETECTED, ESTIMATE_TAU_S, T_DETECT
 from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
 from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
@@ -300,6 +300,9 @@ class Vehicle:
     def _fault_check(self) -> None:
         if self.cstate.fdi[0, DETECTED] <= 0.5:      # nothing detected (isolation implies detection)
             return
+        if (not self._fault_reported and self.cfg.core.fdi_method == "residual"
+                and self.t < self.cstate.fdi[0, T_DETECT] + ESTIMATE_TAU_S):
+            return             # the residual detector's estimate rises for ESTIMATE_TAU_S after isolating
         iso = self.cstate.isolated[0]
         if self._fault_reported and iso.sum() == self._isolated_reported.sum():
             return

@@ -106,7 +106,7 @@ class CoreConfig:
     fdi_min_alt_m: float = 0.5                  # FDI off below (ground contact)
     fdi_filter_s: float = 0.02                  # low-pass of the loss estimate
     fdi_arm_delay_s: float = 1.0                # airborne this long before FDI starts
-    fdi_method: str = "inversion"
+    fdi_method: str = "residual"                # the paper's world pins "inversion" (reproduce.py)
     # The residual detector (fdi_method "residual", fdi.py): its model of the motors' lag,
     # its signals' low-pass, the time constant of each motor's learned baseline, the CUSUM's
     # drift and threshold.

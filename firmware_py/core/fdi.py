@@ -54,11 +54,20 @@ R_V = R_F2 + NF  # last velocity (3): the specific force from the velocity, on t
 R_BASE = R_V + 3 # each motor's learned baseline relative loss (4)
 R_SCALE = R_BASE + 4  # the common mode: thrust scale, measured over modelled (1)
 R_BAND = R_SCALE + 1   # the model's uncertainty in loss units, from the manoeuvre (1)
-R_READY = R_BAND + 1   # 0 until the filters hold a first sample
+R_SMAX = R_BAND + 1    # each motor's test statistic's largest value so far (4; the benchmark's ROC)
+R_HOLD = R_SMAX + 4    # time left of a hold after a rotor was commanded to zero (1)
+R_ADAPT = R_HOLD + 1   # the thrust scale the allocation adapts to (the common mode, slowly) (1)
+R_READY = R_ADAPT + 1  # 0 until the filters hold a first sample
 NDET = R_READY + 1
 RESIDUAL = 2     # FDI_METHOD of the residual detector (config.FDI_METHODS)
 BAND_HOLD_S = 0.25   # the uncertainty band decays this slowly after a manoeuvre (the filters ring)
 ESTIMATE_TAU_S = 0.3  # an isolated motor's loss estimate: low-passed over this
+HOLD_S = 0.3          # a rotor commanded to zero (a hard manoeuvre at the allocation's floor)
+                      # holds the CUSUMs this long: the motors' lag is then all the residual is
+ADAPT_TAU_S = 1.0     # the allocation follows the thrust scale this slowly, within ADAPT_RANGE
+ADAPT_RANGE = (0.5, 1.5)
+BASE_MAX = 0.06       # a baseline holds what the airframe's scatter can be (2x the realistic
+                      # draw's 3 % per motor), never a fault that starts as FDI is enabled
 
 # Sign of the injection on its axis when motor i loses effectiveness.
 POLY_AXIS = (4, 3, 4, 3)          # injection channel: q for motors 1, 3; p for 2, 4
@@ -102,7 +111,7 @@ def loss_of_deficit(du1, du2, du3, du4, w, af, out):
 
 
 @kernel
-def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
+def loss_by_residual(x, acc, w_cmd, isolated, det, cp, af, dt, ones, a, out):
     """The residual detector's period: each motor's loss relative to the other three (out,
     NaN where unobservable or before the first sample), from the measured state x, the
     specific force acc (world, m/s^2, gravity out; NaN: from the velocity's change, as on the
@@ -114,6 +123,8 @@ def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
         fn = (n0 * (x[X_VX] - det[R_V]) + n1 * (x[X_VY] - det[R_V + 1])
               + n2 * (x[X_VZ] - det[R_V + 2] + af[G] * dt)) / dt
     det[R_V], det[R_V + 1], det[R_V + 2] = x[X_VX], x[X_VY], x[X_VZ]
+    floored = min(min(w_cmd[0], w_cmd[1]), min(w_cmd[2], w_cmd[3])) <= 0.0
+    det[R_HOLD] = HOLD_S if floored else max(det[R_HOLD] - dt, 0.0)
     tau = cp[FDI_MTAU]
     lag = math.exp(-dt / tau) if tau > 0.0 else 0.0
     first = det[R_READY] == 0.0
@@ -131,6 +142,7 @@ def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
         det[R_F2 + j] += k * (det[R_F1 + j] - det[R_F2 + j])
     if first:
         det[R_READY] = 1.0
+        det[R_ADAPT] = 1.0
         for i in range(4):
             out[i] = np.nan
         return
@@ -138,11 +150,20 @@ def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
     ap = (f[F_RATE] - r0) / dt
     aq = (f[F_RATE + 1] - r1) / dt
     ar = (f[F_RATE + 2] - r2) / dt
-    # The model is least sure when the vehicle manoeuvres hard (inertia scatter, motor lag):
-    # the band is FDI_EXC_K of the angular acceleration's share of a rotor's effectiveness,
-    # held and decaying over BAND_HOLD_S. The acceleration is the one the IMU and the model
-    # agree on, per axis the smaller of the two: at a corner both are large; at a loss the
-    # vehicle tips before the controller answers, and then the model's is the fault's own.
+    manoeuvre_band(ap, aq, ar, f, w, det, cp, af, dt)
+    loss_of_deficit(af[M] * (f[F_ACC] - f[F_MOD]), af[IX] * (ap - f[F_MOD + 1]),
+                    af[IY] * (aq - f[F_MOD + 2]), af[IZ] * (ar - f[F_MOD + 3]), w, af, out)
+    relative_losses(w, isolated, det, out)
+
+
+@kernel
+def manoeuvre_band(ap, aq, ar, f, w, det, cp, af, dt):
+    """det[R_BAND] <- the model's uncertainty in loss units. The model is least sure when the
+    vehicle manoeuvres hard (inertia scatter, motor lag): the band is FDI_EXC_K of the angular
+    acceleration's share of a rotor's effectiveness, held and decaying over BAND_HOLD_S. The
+    acceleration is the one the IMU (ap, aq, ar) and the model (f) agree on, per axis the
+    smaller: at a corner both are large; at a loss the vehicle tips before the controller
+    answers, and then the model's is the fault's own."""
     mp = min(abs(ap), abs(f[F_MOD + 1]))
     mq = min(abs(aq), abs(f[F_MOD + 2]))
     mr = min(abs(ar), abs(f[F_MOD + 3]))
@@ -153,11 +174,15 @@ def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
     else:
         band = 1.0
     det[R_BAND] = max(band, det[R_BAND] * math.exp(-dt / BAND_HOLD_S))
-    loss_of_deficit(af[M] * (f[F_ACC] - f[F_MOD]), af[IX] * (ap - f[F_MOD + 1]),
-                    af[IY] * (aq - f[F_MOD + 2]), af[IZ] * (ar - f[F_MOD + 3]), w, af, out)
-    # relative to the other three: the common mode is no motor's fault. The others' common
-    # effectiveness is their thrust-weighted mean (what they deliver over what they were
-    # commanded), which a rotor near zero speed, its own estimate noisy, hardly moves.
+
+
+@kernel
+def relative_losses(w, isolated, det, out):
+    """out (each rotor's loss F_i) <- its loss relative to the other three; det[R_SCALE] <-
+    the common mode. The others' common effectiveness is their thrust-weighted mean (what
+    they deliver over what they were commanded), which a rotor near zero speed, its own
+    estimate noisy, hardly moves. After an isolation the isolated rotor is nobody's yardstick
+    (the healthy then read ~0); before, the common mode is the three best's."""
     total = 0.0
     total_w2 = 0.0
     worst = 0
@@ -172,11 +197,22 @@ def loss_by_residual(x, acc, w_cmd, det, cp, af, dt, ones, a, out):
         for i in range(4):
             out[i] = np.nan
         return
-    det[R_SCALE] = (total - out[worst] * w[worst] ** 2) / (total_w2 - w[worst] ** 2)
+    for i in range(4):
+        if isolated[i]:
+            worst = i
+    q_worst = w[worst] * w[worst]
+    det[R_SCALE] = (total - out[worst] * q_worst) / (total_w2 - q_worst)
+    any_isolated = isolated[0] or isolated[1] or isolated[2] or isolated[3]
+    eta = (out[0], out[1], out[2], out[3])
     for i in range(4):
         q = w[i] * w[i]
-        others = (total - out[i] * q) / (total_w2 - q)
-        out[i] = 1.0 - out[i] / others if others > 0.05 else np.nan
+        num = total - eta[i] * q
+        den = total_w2 - q
+        if any_isolated and i != worst:
+            num -= eta[worst] * q_worst
+            den -= q_worst
+        others = num / den if den > 0.0 else 0.0
+        out[i] = 1.0 - eta[i] / others if others > 0.05 else np.nan
 
 
 @kernel
@@ -214,16 +250,16 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied, 
         if enabled:
             if residual:
                 trip = False
-                if not np.isnan(f_raw[i]):      # a NaN (a rotor near zero) holds everything
+                if not np.isnan(f_raw[i]) and det[R_HOLD] == 0.0:   # NaN or a hold: everything holds
                     d = f_raw[i] - det[R_BASE + i]
-                    if not isolated[i]:
-                        f_filt[i] = d
+                    if state[DETECTED] == 0.0 or (isolated[i] and t - state[T_DETECT] < ESTIMATE_TAU_S):
+                        f_filt[i] = d                # what the CUSUM reads; the loss as it rises
                     else:
-                        # the isolated motor's loss, for the reconfiguration and the
-                        # ground: averaged over ESTIMATE_TAU_S
+                        # then, for the reconfiguration and the ground, averaged over ESTIMATE_TAU_S
                         f_filt[i] += dt / (ESTIMATE_TAU_S + dt) * (d - f_filt[i])
                     if quiet and det[R_BAND] < 0.5 * cp[FDI_CK]:
-                        det[R_BASE + i] += learn * f_filt[i]
+                        b = det[R_BASE + i] + learn * (f_raw[i] - det[R_BASE + i])
+                        det[R_BASE + i] = min(max(b, -BASE_MAX), BASE_MAX)
                     timers[i] = max(timers[i] + (d - cp[FDI_CK] - det[R_BAND]) * dt, 0.0)
                     trip = timers[i] >= cp[FDI_CH]
             else:
@@ -246,3 +282,8 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied, 
             if state[DETECTED] == 0.0:
                 f_filt[i] = 0.0      # before any detection, nothing to hold
         f_applied[i] = min(max(f_filt[i], 0.0), cp[FMAX]) if isolated[i] else 0.0
+    # A uniform deficit is adapted to, not isolated: the allocation follows the thrust scale
+    # (flight_core), learned airborne and steady, held through a manoeuvre.
+    if residual and enabled and det[R_HOLD] == 0.0 and det[R_BAND] < cp[FDI_CK] and det[R_SCALE] == det[R_SCALE]:
+        a = det[R_ADAPT] + dt / (ADAPT_TAU_S + dt) * (det[R_SCALE] - det[R_ADAPT])
+        det[R_ADAPT] = min(max(a, ADAPT_RANGE[0]), ADAPT_RANGE[1])

@@ -19,7 +19,7 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
-from firmware_py.core.fdi import (NDET, NFDI, R_SCALE, RESIDUAL, fdi_update, loss_by_inversion, loss_by_polynomial,
+from firmware_py.core.fdi import (NDET, NFDI, R_ADAPT, R_SCALE, R_SMAX, RESIDUAL, fdi_update, loss_by_inversion, loss_by_polynomial,
                                   loss_by_residual)
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import VEL, injection, observer_update
@@ -37,7 +37,8 @@ D_FAPP = 17      # loss used by the reconfiguration, 4
 D_S = 21         # sliding variables, 4
 D_FFILT = 25     # filtered loss estimate (what detection looks at), 4
 D_SCALE = 29     # the residual detector's thrust scale (1: as modelled; NaN other methods)
-D_STAT = 30      # each motor's test statistic, 4: its CUSUM (residual), its time above FDI_THR (others)
+D_STAT = 30      # each motor's test statistic's largest value so far, 4: its CUSUM (residual), its
+                 # time above FDI_THR (others)
 ND = 34
 
 
@@ -111,7 +112,7 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     # 2. FDI
     method = cp[FDI_METHOD]
     if method == RESIDUAL:
-        loss_by_residual(x, acc, w_prev[i], det[i], cp, af, dt, ones, a0, f_raw)
+        loss_by_residual(x, acc, w_prev[i], isolated[i], det[i], cp, af, dt, ones, a0, f_raw)
     elif method == 1.0:
         loss_by_polynomial(inj, poly, f_raw)
     else:
@@ -129,6 +130,9 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     integrate = x[X_Z] > 0.02 or ref[REF_Z] > 0.02
     smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
     motor_gains(f_app, mode, gains)
+    if method == RESIDUAL and det[i, R_ADAPT] > 0.0:       # the thrust scale adapted to (fdi.py)
+        for j in range(4):
+            gains[j] /= det[i, R_ADAPT]
     allocate(u, gains, af, w)
     for j in range(4):
         W_out[i, j] = w[j]
@@ -138,7 +142,8 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         diag[i, D_FAPP + j] = f_app[j]
         diag[i, D_S + j] = s[j]
         diag[i, D_FFILT + j] = f_filt[i, j]
-        diag[i, D_STAT + j] = timers[i, j]
+        det[i, R_SMAX + j] = max(det[i, R_SMAX + j], timers[i, j])
+        diag[i, D_STAT + j] = det[i, R_SMAX + j]
     diag[i, D_SCALE] = det[i, R_SCALE] if method == RESIDUAL else np.nan
     for j in range(3):
         diag[i, D_ATT + j] = att[j]

@@ -34,9 +34,9 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reconfig", choices=["none", "addition", "scaling"], default="addition")
     p.add_argument("--gains", default="default", metavar="NAME|FILE",
                    help="bundled gain set (default, table2, ...) or a JSON gains file")
-    p.add_argument("--fdi", choices=list(FDI_METHODS), default="inversion",
-                   help="loss estimator: inversion of the observer's injection (default), the paper's "
-                        "polynomial, or the IMU residual detector (docs/fdi.md)")
+    p.add_argument("--fdi", choices=list(FDI_METHODS), default="residual",
+                   help="fault detector: the IMU residual detector (default; docs/fdi.md), inversion of "
+                        "the observer's injection (the paper's world's), or the paper's polynomial")
     p.add_argument("--paper-position-loop", action="store_true",
                    help="eq (37) as printed: PD without reference feed-forward")
     p.add_argument("--control-hz", type=positive, default=500.0)

@@ -30,7 +30,7 @@ PRELOAD = ("sim_bridge.runners.batch", "gcs_scripts.research.fdi_bench")   # a w
 TRAJECTORIES = ("helix", "square", "hover")
 LOSS_RANGE = (0.05, 0.95)
 ONSET_MARGIN_S = 20.0          # onsets uniform in [margin, duration - margin] (a quarter of shorter flights)
-STAT_WINDOW_S = 1.0            # a faulty flight's test statistic: its maximum within this of onset
+STAT_WINDOW_S = 1.0            # a faulty flight's test statistic: its maximum up to this after onset
 ESTIMATE_WINDOW_S = (1.0, 3.0)  # the loss estimate: its mean over onset + this window
 
 
@@ -112,9 +112,17 @@ class Bench:
         return min(ONSET_MARGIN_S, 0.25 * self.duration_s)
 
     def settings(self) -> dict:
-        """What every flight shares; stored on each line so a resume can tell another bench's file."""
+        """What every flight shares, the detectors' settings with it (the FDI_* parameters at
+        their defaults); stored on each line so a resume can tell another bench's file."""
         return {"profile": self.profile, "duration_s": float(self.duration_s), "seed": self.seed,
-                "log_hz": float(self.log_hz), "trajectories": list(self.trajectories)}
+                "log_hz": float(self.log_hz), "trajectories": list(self.trajectories), "fdi": fdi_settings()}
+
+
+def fdi_settings() -> dict:
+    """The core's FDI settings the flights fly with (CoreConfig's defaults)."""
+    from firmware_py.core.config import CoreConfig, load_gains
+    c = CoreConfig(gains=load_gains("default"))
+    return {f: getattr(c, f) for f in c.__dataclass_fields__ if f.startswith("fdi_") and f != "fdi_method"}
 
 
 def draw_flight(bench: Bench, faulty: bool, index: int) -> Flight:
@@ -169,16 +177,16 @@ def flight_result(rec, f: Flight) -> dict:
     and the test statistic's maxima (for the ROC)."""
     from firmware_py.core.flight_core import D_FFILT, D_STAT
     t = rec.t
-    stat = np.nanmax(rec.diag[:, 0, D_STAT:D_STAT + 4], axis=1)
+    smax = np.nanmax(rec.diag[:, 0, D_STAT:D_STAT + 4], axis=1)     # the running maximum (flight_core)
     onset = f.onset_s if f.faulty else np.inf
-    before = t < onset
-    after = (t >= onset) & (t < onset + STAT_WINDOW_S)
+    before = np.nonzero(t < onset)[0]
+    after = np.nonzero(t < onset + STAT_WINDOW_S)[0]
     out = {"completed": bool(rec.completed), "end_reason": rec.end_reason, "flown_s": float(rec.sim_time_s),
            "detected": bool(rec.detected[0]),
            "t_detect": float(rec.t_detect[0]) if rec.detected[0] else None,
            "isolated": [int(j) + 1 for j in np.nonzero(rec.isolated[0])[0]],
-           "stat_before": float(np.max(stat[before])) if before.any() else 0.0,
-           "stat_after": float(np.max(stat[after])) if after.any() else None,
+           "stat_before": float(smax[before[-1]]) if len(before) else 0.0,
+           "stat_after": float(smax[after[-1]]) if f.faulty and len(after) > len(before) else None,
            "estimate": None}
     if f.faulty:
         w = (t >= onset + ESTIMATE_WINDOW_S[0]) & (t < onset + ESTIMATE_WINDOW_S[1])

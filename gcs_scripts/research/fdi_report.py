@@ -23,6 +23,7 @@ from gcs_scripts.research.campaign import RESULTS
 MIN_LOSS = 0.20                    # the targets' losses: >= 20 %
 BIN_EDGES = np.round(np.arange(0.05, 0.951, 0.10), 2)     # 0.05 .. 0.95 in tenths
 DETECT_TARGET = 0.99
+OVER_S = 0.5                       # a flight that crashed this soon after onset (the 95th-percentile delay the targets allow) was over before a detector could act
 
 
 def _pct(v, q):
@@ -37,8 +38,34 @@ def fa_upper_95(count: int, hours: float) -> float | None:
     return float(chi2.ppf(0.95, 2 * (count + 1)) / 2.0 / hours)
 
 
-def detector_stats(lines: list[dict]) -> dict:
-    """Every figure of one detector's flights."""
+def threshold_of(detector: str, fdi: dict) -> float:
+    """The threshold a detector's test statistic (D_STAT) is held against."""
+    return fdi["fdi_cusum_h"] if detector == "residual" else fdi["fdi_persistence_s"]
+
+
+def tail_fit(maxima, threshold: float, flight_s: float) -> dict:
+    """The false-alarm rate the fault-free flights' statistics imply at `threshold`: an
+    exponential tail (peaks over the 90th percentile of the per-flight maxima, the limit
+    law of a CUSUM's excursions) gives P(max > h) per flight, times flights per hour; and the
+    threshold that rate would need for one false alarm per 1000 flight-hours."""
+    m = np.sort(np.asarray(maxima, dtype=float))
+    if len(m) < 20 or flight_s <= 0:
+        return {}
+    u = float(np.percentile(m, 90))
+    exc = m[m > u] - u
+    p_u = len(exc) / len(m)
+    sigma = float(np.mean(exc)) if len(exc) else 0.0
+    per_hour = 3600.0 / flight_s
+    out = {"u": u, "sigma": sigma, "p_u": p_u, "threshold": threshold, "max_seen": float(m[-1])}
+    if sigma > 0:
+        out["fa_per_hour_at_threshold"] = float(p_u * math.exp(-(threshold - u) / sigma) * per_hour) \
+            if threshold > u else float(np.mean(m > threshold) * per_hour)
+        out["threshold_for_1e-3_per_hour"] = float(u + sigma * math.log(p_u * per_hour / 1e-3))
+    return out
+
+
+def detector_stats(lines: list[dict], threshold: float | None = None) -> dict:
+    """Every figure of one detector's flights (threshold: its statistic's, for the tail fit)."""
     free = [r for r in lines if not r["flight"]["faulty"]]
     faulty = [r for r in lines if r["flight"]["faulty"] and r["result"]["flown_s"] >= r["flight"]["onset_s"]]
     hours = sum(r["result"]["flown_s"] for r in free) / 3600.0
@@ -53,6 +80,7 @@ def detector_stats(lines: list[dict]) -> dict:
                      "delay": res["t_detect"] - f["onset_s"] if det else None,
                      "est_err": abs(res["estimate"] - f["loss"]) if res["estimate"] is not None else None,
                      "completed": res["completed"], "isolated": res["isolated"],
+                     "over": not res["completed"] and res["flown_s"] - f["onset_s"] < OVER_S,
                      "stat_after": res["stat_after"]})
     big = [x for x in rows if x["loss"] >= MIN_LOSS]
     delays = [x["delay"] for x in big if x["detected"]]
@@ -61,16 +89,18 @@ def detector_stats(lines: list[dict]) -> dict:
     for lo, hi in zip(BIN_EDGES[:-1], BIN_EDGES[1:]):
         b = [x for x in rows if lo <= x["loss"] < hi or (hi == BIN_EDGES[-1] and x["loss"] == hi)]
         n = len(b)
-        bins.append({"lo": float(lo), "hi": float(hi), "n": n,
+        flying = [x for x in b if not x["over"]]
+        bins.append({"lo": float(lo), "hi": float(hi), "n": n, "over": n - len(flying),
+                     "detection_flying": sum(x["detected"] for x in flying) / len(flying) if flying else None,
                      "detection": sum(x["detected"] for x in b) / n if n else None,
                      "isolation": sum(x["correct"] for x in b) / n if n else None,
                      "survival": sum(x["completed"] for x in b) / n if n else None,
                      "delay_median": _pct([x["delay"] for x in b if x["detected"]], 50)})
     smallest = None
     for b in reversed(bins):              # the lowest bin from which every bin detects >= 99 %
-        if b["n"] and b["detection"] >= DETECT_TARGET:
-            smallest = b["lo"]
-        elif b["n"]:
+        if b["detection_flying"] is None or b["detection_flying"] >= DETECT_TARGET:
+            smallest = b["lo"] if b["n"] else smallest
+        else:
             break
     confusion = np.zeros((4, 6), dtype=int)     # true motor x (isolated 1-4, none, several)
     for x in rows:
@@ -84,7 +114,9 @@ def detector_stats(lines: list[dict]) -> dict:
             "delay_median_s": _pct(delays, 50), "delay_p95_s": _pct(delays, 95),
             "est_err_median": _pct(errs, 50), "est_err_p95": _pct(errs, 95), "est_err_n": len(errs),
             "smallest_loss_detected_99": smallest, "bins": bins, "confusion": confusion.tolist(),
-            "roc": roc(free, big, hours)}
+            "roc": roc(free, big, hours),
+            "tail": tail_fit([r["result"]["stat_before"] for r in free], threshold,
+                             np.mean([r["result"]["flown_s"] for r in free])) if threshold is not None and free else {}}
 
 
 def roc(free: list[dict], big: list[dict], hours: float) -> list[tuple[float, float, float]]:
@@ -135,8 +167,17 @@ def markdown(stats: dict[str, dict], settings: dict, wall_s: float) -> str:
     row("loss-estimate error median / 95th (points)",
         lambda s: f"{_f(s['est_err_median'] and 100 * s['est_err_median'], '{:.1f}')} / "
                   f"{_f(s['est_err_p95'] and 100 * s['est_err_p95'], '{:.1f}')}")
-    row("smallest loss detected at 99 % (bin from)", lambda s: _f(s["smallest_loss_detected_99"], "{:.2f}"))
+    row(f"smallest loss detected at 99 % (bin from; crashed within {OVER_S:g} s of onset aside)",
+        lambda s: _f(s["smallest_loss_detected_99"], "{:.2f}"))
+    row(f"faulty flights crashed within {OVER_S:g} s of onset",
+        lambda s: str(sum(b["over"] for b in s["bins"])))
     row("detections before onset in faulty flights", lambda s: str(s["early_detections_in_faulty"]))
+    row("test statistic: threshold / largest fault-free maximum",
+        lambda s: f"{_f(s['tail'].get('threshold'), '{:.4g}')} / {_f(s['tail'].get('max_seen'), '{:.4g}')}")
+    row("false alarms per hour the tail fit gives at the threshold",
+        lambda s: _f(s["tail"].get("fa_per_hour_at_threshold"), "{:.2g}"))
+    row("threshold for 1e-3 false alarms per hour (tail fit)",
+        lambda s: _f(s["tail"].get("threshold_for_1e-3_per_hour"), "{:.4g}"))
     out += ["", "## By loss", "", "Detection / correct isolation / flights that completed (survival), per loss bin.", ""]
     out += ["| loss | " + " | ".join(f"`{n}`" for n in names) + " |", "|---|" + "---|" * len(names)]
     for k, b0 in enumerate(stats[names[0]]["bins"]):
@@ -214,7 +255,7 @@ def report(out: Path, figures_too: bool = True) -> Path:
         raise ValueError(f"{Path(out) / RESULTS}: no flights")
     settings = lines[0]["settings"]
     groups = by_detector(lines)
-    stats = {n: detector_stats(g) for n, g in groups.items()}
+    stats = {n: detector_stats(g, threshold_of(n, settings["fdi"])) for n, g in groups.items()}
     for n, g in groups.items():
         stats[n]["_delays"] = [r["result"]["t_detect"] - r["flight"]["onset_s"] for r in g
                                if r["flight"]["faulty"] and r["flight"]["loss"] >= MIN_LOSS and r["result"]["detected"]

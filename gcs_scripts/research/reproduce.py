@@ -52,7 +52,10 @@ def _largest(losses, flags) -> tuple[float, float | None]:
 
 def scenario(trajectory: str, reconfig: str, faults=(PAPER_FAULT,), duration: float = 100.0,
              **core) -> SimConfig:
+    """The paper's scenario in the paper's world, with the observer's inversion as the paper's
+    FDI (notes item 9) unless another fdi_method is given."""
     gains = load_gains(core.pop("gains", "default"))
+    core.setdefault("fdi_method", "inversion")
     return SimConfig(trajectory=trajectory, duration_s=duration, faults=tuple(faults),
                      core=CoreConfig(gains=gains, reconfig=reconfig, **core), world=PAPER)
 

@@ -331,8 +331,9 @@ def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarr
 
 def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
     """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
-    2 m hover: the autopilot is not told; its observer takes the weight. Measured: the altitude
-    dips 21 mm about 0.25 s after the pick-up and climbs back (1.981 m 1 s after, 1.988 m 10 s
+    2 m hover: the autopilot is not told; its residual detector takes the weight as the thrust
+    scale (a uniform deficit, no motor isolated) and the allocation adapts to it. Measured:
+    the altitude dips 38 mm about 0.44 s after the pick-up and climbs back (2.0005 m 9-10 s
     after), tilts < 0.04 rad while its rotors take the shifted CoM."""
     with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
         s.heartbeat()

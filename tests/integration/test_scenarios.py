@@ -10,6 +10,9 @@ PAPER_FAULT = (MotorFault(1, 0.55, 40.0),)
 
 
 def run(trajectory="helix", faults=PAPER_FAULT, reconfig="addition", duration=100.0, **core):
+    """The paper's scenario in the paper's world with the paper's FDI (the observer's
+    inversion, as `aftc reproduce` flies it) unless another fdi_method is given."""
+    core.setdefault("fdi_method", "inversion")
     cfg = SimConfig(trajectory=trajectory, duration_s=duration, faults=faults,
                     core=CoreConfig(gains=load_gains(core.pop("gains", "default")), reconfig=reconfig, **core))
     return record_summary(simulate(cfg))

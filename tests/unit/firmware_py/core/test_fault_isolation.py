@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 import firmware_py
+from firmware_py.core.config import CoreConfig, load_gains
 from firmware_py.core.flight_core import D_FFILT, FlightCore
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.runners.offline import SimConfig, simulate
 
 FIRMWARE = Path(firmware_py.__file__).parent
+PAPER_FDI = CoreConfig(gains=load_gains("default"), fdi_method="inversion")
 
 
 def test_firmware_never_imports_the_plant():
@@ -51,8 +53,10 @@ def test_core_step_takes_no_fault_input():
 @pytest.mark.parametrize("motor", [1, 2, 3, 4])
 @pytest.mark.parametrize("loss", [0.1, 0.4, 0.7])
 def test_observer_finds_plant_fault_per_motor(motor, loss):
+    """The paper's world and its FDI, the observer's inversion (the residual detector's own
+    test, in the realistic world: test_residual_fdi.py)."""
     onset = 8.0
-    rec = simulate(SimConfig(trajectory="hover", duration_s=onset + 3.0,
+    rec = simulate(SimConfig(trajectory="hover", duration_s=onset + 3.0, core=PAPER_FDI,
                              faults=(MotorFault(motor, loss, onset),), fault_free_companion=False))
     assert rec.completed
     assert rec.detected[0] and onset < rec.t_detect[0] < onset + 0.3

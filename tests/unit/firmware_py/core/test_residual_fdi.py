@@ -72,9 +72,9 @@ def test_a_single_motor_loss_is_isolated_and_estimated(motor):
     t = rec.t
     est = np.mean(rec.diag[(t > onset + 1.0) & (t < onset + 3.0), 0, D_FFILT + motor - 1])
     assert est == pytest.approx(loss, abs=0.05)
-    # the CUSUM (D_STAT) is the test statistic: zero-bound, over FDI_CUSUM_H at isolation
+    # D_STAT, the CUSUM's running maximum: below FDI_CUSUM_H before the isolation, above after
     stat = rec.diag[:, 0, D_STAT + motor - 1]
-    assert np.all(stat >= 0.0)
+    assert np.all(np.diff(stat) >= 0.0) and stat[t < onset].max() < _core().fdi_cusum_h
     assert stat[np.searchsorted(t, rec.t_detect[0]) + 1] >= _core().fdi_cusum_h
 
 
@@ -85,6 +85,6 @@ def test_a_rotor_near_zero_gives_no_estimate():
     x = np.zeros(12)
     w = np.array([0.0, 300.0, 300.0, 300.0])
     for _ in range(3):
-        loss_by_residual(x, np.array([0.0, 0.0, 9.8]), w, det, cp, af, 0.002, np.ones(4), np.zeros(12), out)
+        loss_by_residual(x, np.array([0.0, 0.0, 9.8]), w, np.zeros(4, bool), det, cp, af, 0.002, np.ones(4), np.zeros(12), out)
     assert det[R_READY] == 1.0
     assert np.all(np.isnan(out))
