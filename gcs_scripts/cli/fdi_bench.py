@@ -20,14 +20,8 @@ from pathlib import Path
 
 from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import positive, positive_int
+from gcs_scripts.cli.campaign import _names
 from gcs_scripts.research.executors import add_executor_options, executor_from
-
-
-def _names(text: str) -> tuple[str, ...]:
-    vals = tuple(v.strip() for v in text.split(",") if v.strip())
-    if not vals:
-        raise argparse.ArgumentTypeError(f"{text!r}: no values")
-    return vals
 
 
 def _count(text: str) -> int:
@@ -105,4 +99,4 @@ def run(args) -> int:
 
 def _print(prog) -> None:
     end = "\r" if sys.stderr.isatty() and prog.done < prog.total else "\n"
-    print(prog.line().replace("campaign:", "fdi-bench:"), file=sys.stderr, end=end, flush=True)
+    print(prog.line("fdi-bench"), file=sys.stderr, end=end, flush=True)

@@ -302,10 +302,10 @@ class Progress:
     def rate(self) -> float:
         return self.ran / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
-    def line(self) -> str:
+    def line(self, label: str = "campaign") -> str:
         left = (self.total - self.done) / self.rate if self.rate > 0 else None
         eta = f", about {left / 60:.1f} min left" if left is not None and self.done < self.total else ""
-        return (f"campaign: {self.done}/{self.total} flights ({100 * self.done / self.total:.0f} %), "
+        return (f"{label}: {self.done}/{self.total} flights ({100 * self.done / self.total:.0f} %), "
                 f"{self.elapsed_s:.0f} s, {self.rate:.2f} flights/s{eta}")
 
 
@@ -320,22 +320,30 @@ def run_campaign(grid: Grid, out: Path, executor: cf.Executor | None = None, *, 
         prog = Progress(len(points) - len(todo), len(points), 0, 0.0)
         if not todo:
             return prog
-        own = executor is None
-        ex = local_executor(preload=PRELOAD) if own else executor
-        futures = [ex.submit(run_task, t, numba_threads=1) for t in make_tasks(grid, todo, per_task)]
-        try:
-            for fut in cf.as_completed(futures):
-                lines = fut.result()
-                results.append(lines)
-                prog.done += len(lines)
-                prog.ran += len(lines)
-                prog.elapsed_s = time.perf_counter() - t0
-                if progress:
-                    progress(prog)
-        finally:
-            for fut in futures:                        # stopped early: drop what has not started
-                fut.cancel()
-            if own:
-                ex.shutdown(wait=True, cancel_futures=True)
+        dispatch(executor, PRELOAD, [functools.partial(run_task, t, numba_threads=1)
+                                     for t in make_tasks(grid, todo, per_task)], results, prog, t0, progress)
     return prog
+
+
+def dispatch(executor: cf.Executor | None, preload: tuple[str, ...], calls: Sequence[Callable[[], list[dict]]],
+             results: ResultsFile, prog: Progress, t0: float, progress: Callable[[Progress], None] | None) -> None:
+    """Run each call (a task returning result lines) on `executor` (None: local processes
+    preloading `preload`), appending its lines to `results` as it finishes."""
+    own = executor is None
+    ex = local_executor(preload=preload) if own else executor
+    futures = [ex.submit(call) for call in calls]
+    try:
+        for fut in cf.as_completed(futures):
+            lines = fut.result()
+            results.append(lines)
+            prog.done += len(lines)
+            prog.ran += len(lines)
+            prog.elapsed_s = time.perf_counter() - t0
+            if progress:
+                progress(prog)
+    finally:
+        for fut in futures:                        # stopped early: drop what has not started
+            fut.cancel()
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
 

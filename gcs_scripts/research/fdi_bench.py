@@ -14,6 +14,7 @@ resume, whatever the counts, so a benchmark grown to more flights flies only the
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -23,8 +24,8 @@ from typing import NamedTuple
 import numpy as np
 
 from firmware_py.core.config import FDI_METHODS
-from gcs_scripts.research.campaign import MAX_VEHICLES, RESULTS, Progress, ResultsError, ResultsFile
-from gcs_scripts.research.executors import local_executor, set_task_threads
+from gcs_scripts.research.campaign import MAX_VEHICLES, RESULTS, Progress, ResultsError, ResultsFile, dispatch
+from gcs_scripts.research.executors import set_task_threads
 
 PRELOAD = ("sim_bridge.runners.batch", "gcs_scripts.research.fdi_bench")   # a worker's imports
 TRAJECTORIES = ("helix", "square", "hover")
@@ -232,27 +233,11 @@ def run_bench(bench: Bench, out: Path, executor: cf.Executor | None = None, *, p
         prog = Progress(len(flights) - len(todo), len(flights), 0, 0.0)
         if not todo:
             return prog
-        own = executor is None
-        ex = local_executor(preload=PRELOAD) if own else executor
-        # one detector per task (the batch's vehicles share a core configuration's kind of
-        # work), chunks of per_task in draw order
+        # one detector per task, chunks of per_task in draw order
         tasks = []
         for det in bench.detectors:
             mine = [f for f in todo if f.detector == det]
             tasks += [mine[i:i + per_task] for i in range(0, len(mine), per_task)]
-        futures = [ex.submit(run_task, bench, t, numba_threads=1) for t in tasks]
-        try:
-            for fut in cf.as_completed(futures):
-                lines = fut.result()
-                results.append(lines)
-                prog.done += len(lines)
-                prog.ran += len(lines)
-                prog.elapsed_s = time.perf_counter() - t0
-                if progress:
-                    progress(prog)
-        finally:
-            for fut in futures:
-                fut.cancel()
-            if own:
-                ex.shutdown(wait=True, cancel_futures=True)
+        dispatch(executor, PRELOAD, [functools.partial(run_task, bench, t, numba_threads=1) for t in tasks],
+                 results, prog, t0, progress)
     return prog
