@@ -252,10 +252,12 @@ def fdi_update(f_raw, f_filt, timers, isolated, state, x, cp, dt, t, f_applied, 
                 trip = False
                 if not np.isnan(f_raw[i]) and det[R_HOLD] == 0.0:   # NaN or a hold: everything holds
                     d = f_raw[i] - det[R_BASE + i]
-                    if state[DETECTED] == 0.0 or (isolated[i] and t - state[T_DETECT] < ESTIMATE_TAU_S):
-                        f_filt[i] = d                # what the CUSUM reads; the loss as it rises
+                    if state[DETECTED] == 0.0:
+                        f_filt[i] = d                # what the CUSUM reads
                     else:
-                        # then, for the reconfiguration and the ground, averaged over ESTIMATE_TAU_S
+                        # from the isolation, for the reconfiguration and the ground, averaged
+                        # over ESTIMATE_TAU_S (raw, its swings at losses above 85 % halved the
+                        # vehicles that survived them: 45 % against 66 %)
                         f_filt[i] += dt / (ESTIMATE_TAU_S + dt) * (d - f_filt[i])
                     if quiet and det[R_BAND] < 0.5 * cp[FDI_CK]:
                         b = det[R_BASE + i] + learn * (f_raw[i] - det[R_BASE + i])
