@@ -17,7 +17,7 @@ Two estimators of the loss F_i of each motor:
       r_k = 1 - eta_k / mean(eta_j, j != k)
     so that a uniform deficit (a heavier vehicle, a weaker battery, a wrong thrust
     coefficient) moves no r_k: it is the common mode, estimated as the thrust scale
-    (residual_thrust_scale) and not a motor fault. A learned baseline per motor takes out
+    (R_SCALE, diagnostic D_SCALE; the allocation adapts to it) and not a motor fault. A learned baseline per motor takes out
     what stays (per-motor scatter, a CoM offset); a CUSUM on r_k - baseline isolates.
 Detection: a motor's filtered estimate above the threshold for the persistence
 time isolates it (the residual method: its CUSUM above FDI_CUSUM_H); the first isolation
@@ -25,9 +25,9 @@ is the detection. FDI runs only airborne.
 """
 from __future__ import annotations
 
-import numpy as np
-
 import math
+
+import numpy as np
 
 from firmware_py.airframe import B, D, G, IX, IY, IZ, L, M
 from firmware_py.core.config import (FDI_BTAU, FDI_CH, FDI_CK, FDI_DELAY, FDI_METHOD, FDI_MINALT, FDI_MTAU,

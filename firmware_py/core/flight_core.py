@@ -19,8 +19,8 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
 from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
-from firmware_py.core.fdi import (NDET, NFDI, R_ADAPT, R_SCALE, R_SMAX, RESIDUAL, fdi_update, loss_by_inversion, loss_by_polynomial,
-                                  loss_by_residual)
+from firmware_py.core.fdi import (NDET, NFDI, R_ADAPT, R_SCALE, R_SMAX, RESIDUAL, fdi_update, loss_by_inversion,
+                                  loss_by_polynomial, loss_by_residual)
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import VEL, injection, observer_update
 from firmware_py.core.position_loop import desired_attitude

@@ -140,7 +140,8 @@ def run(args) -> int:
     return 0
 
 
-def _print(prog) -> None:
+def _print(prog, label: str = "campaign") -> None:
+    """A run's progress line on stderr (rewritten in place on a terminal): campaigns and fdi-bench."""
     end = "\r" if sys.stderr.isatty() and prog.done < prog.total else "\n"
-    print(prog.line(), file=sys.stderr, end=end, flush=True)
+    print(prog.line(label), file=sys.stderr, end=end, flush=True)
 

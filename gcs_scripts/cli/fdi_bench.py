@@ -14,13 +14,13 @@ turbulence, wind 0-5 m/s), harsh (twice the scatter, severe turbulence, wind 0-8
 from __future__ import annotations
 
 import argparse
-import sys
+import functools
 import time
 from pathlib import Path
 
 from firmware_py.errors import UserError
 from gcs_scripts.cli.arg_types import positive, positive_int
-from gcs_scripts.cli.campaign import _names
+from gcs_scripts.cli.campaign import _names, _print
 from gcs_scripts.research.executors import add_executor_options, executor_from
 
 
@@ -86,7 +86,7 @@ def run(args) -> int:
     try:
         with executor_from(args, local_by_default=True, preload=fdi_bench.PRELOAD) as executor:
             t0 = time.perf_counter()
-            prog = fdi_bench.run_bench(bench, out, executor, per_task=args.per_task, progress=_print)
+            prog = fdi_bench.run_bench(bench, out, executor, per_task=args.per_task, progress=functools.partial(_print, label="fdi-bench"))
     except (ResultsError, ValueError) as e:
         raise UserError(str(e)) from None
     wall = time.perf_counter() - t0
@@ -96,7 +96,3 @@ def run(args) -> int:
     print(f"report: {report(out)}")
     return 0
 
-
-def _print(prog) -> None:
-    end = "\r" if sys.stderr.isatty() and prog.done < prog.total else "\n"
-    print(prog.line("fdi-bench"), file=sys.stderr, end=end, flush=True)

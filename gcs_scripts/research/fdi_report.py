@@ -111,7 +111,7 @@ def detector_stats(lines: list[dict], threshold: float | None = None) -> dict:
             "early_detections_in_faulty": early, "faulty_flights": len(rows), "faulty_flights_min_loss": len(big),
             "detection_min_loss": sum(x["detected"] for x in big) / len(big) if big else None,
             "isolation_min_loss": sum(x["correct"] for x in big) / len(big) if big else None,
-            "delay_median_s": _pct(delays, 50), "delay_p95_s": _pct(delays, 95),
+            "delay_median_s": _pct(delays, 50), "delay_p95_s": _pct(delays, 95), "delays_s": delays,
             "est_err_median": _pct(errs, 50), "est_err_p95": _pct(errs, 95), "est_err_n": len(errs),
             "smallest_loss_detected_99": smallest, "bins": bins, "confusion": confusion.tolist(),
             "roc": roc(free, big, hours),
@@ -226,7 +226,7 @@ def figures(stats: dict[str, dict], out: Path) -> list[Path]:
     paths.append(_save(fig, out / "detection_by_loss.png"))
     fig, ax = plt.subplots(figsize=(6, 4))
     for n, s in stats.items():
-        d = np.sort([x for x in s.get("_delays", [])])
+        d = np.sort(s["delays_s"])
         if len(d):
             ax.step(d, np.arange(1, len(d) + 1) / len(d), where="post", label=n)
     ax.set_xlabel("detection delay (s)")
@@ -256,15 +256,9 @@ def report(out: Path, figures_too: bool = True) -> Path:
     settings = lines[0]["settings"]
     groups = by_detector(lines)
     stats = {n: detector_stats(g, threshold_of(n, settings["fdi"])) for n, g in groups.items()}
-    for n, g in groups.items():
-        stats[n]["_delays"] = [r["result"]["t_detect"] - r["flight"]["onset_s"] for r in g
-                               if r["flight"]["faulty"] and r["flight"]["loss"] >= MIN_LOSS and r["result"]["detected"]
-                               and r["result"]["t_detect"] >= r["flight"]["onset_s"]]
     wall = sum(r.get("wall_s", 0.0) for r in lines)
     if figures_too:
         figures(stats, Path(out))
-    for s in stats.values():
-        s.pop("_delays")
     write_atomic(Path(out) / "stats.json", json.dumps({"settings": settings, "detectors": stats}, indent=1) + "\n")
     path = Path(out) / "report.md"
     write_atomic(path, markdown(stats, settings, wall))
