@@ -35,6 +35,7 @@ from pathlib import Path
 from firmware_py.airframe import load_airframe
 from firmware_py.core.config import load_gains
 from firmware_py.errors import UserError
+from firmware_py.fdi_plugin import load_detector
 from firmware_py.files import write_atomic
 from firmware_py.frames import Home
 from firmware_py.mavlink import ports
@@ -97,6 +98,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--data-dir", help="where parameters and the signing key persist "
                                       "(default ~/.local/state/aftc-sitl/instance-N)")
     p.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
+    p.add_argument("--fdi-plugin", metavar="SPEC",
+                   help="a fault detector plug-in flown in place of the bundled one (MODULE:CLASS, "
+                        "FILE.py:CLASS or bundled:METHOD; docs/fdi.md): the bundled FDI_METHOD runs beside "
+                        "it and takes over if it raises, stalls or returns NaN")
     add_hil_options(p)
     add_realtime_options(p)
     p.add_argument("--poll-clock", action="store_true",
@@ -326,6 +331,10 @@ class Shell:
             self.airframe = load_airframe(args.airframe)
         except (OSError, ValueError) as err:
             raise UserError(f"--airframe: {err}") from None
+        try:
+            self.detector = load_detector(args.fdi_plugin) if args.fdi_plugin else None
+        except ValueError as err:
+            raise UserError(f"--fdi-plugin: {err}") from None
         self.data_dir = _data_dir(args)
         self.params_path = self.data_dir / "params.json"
         self.key_path = self.data_dir / "signing_key"
@@ -418,7 +427,8 @@ class Shell:
         stamp = max(signing_timestamp(time.time()), self._stored_stamp())
         for link in links:
             link.set_key(self.key, stamp)
-        node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup),
+        node = AutopilotNode(NodeConfig(self.sysid, self.lockstep, self.airframe, self.home, self.speedup,
+                                        self.detector),
                              self.table, links, hil, loop.time(), time.time())
         node.vehicle.warm_up()             # compiled kernels loaded before the clock starts
         gc.freeze()                        # start-up objects out of the collector's way: shorter pauses

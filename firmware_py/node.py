@@ -40,6 +40,7 @@ from firmware_py import first_period
 from firmware_py.airframe import Airframe
 from firmware_py.commander import Commander
 from firmware_py.core.state import X_PSI
+from firmware_py.fdi_plugin import Detector, PluggedDetector
 from firmware_py.frames import Home
 from firmware_py.mavlink import ftp, hil, modes, telemetry
 from firmware_py.mavlink.command import Command, CommandDenied, CommandDispatcher, Outcome
@@ -71,6 +72,7 @@ class NodeConfig:
     airframe: Airframe
     home: Home
     speedup: float = 1.0
+    detector: Detector | None = None      # a detector plug-in (fdi_plugin.py) flown in the loop
 
 
 @dataclass
@@ -99,7 +101,10 @@ class AutopilotNode:
         self.table = table
         self.links = gcs_links
         self.hil = hil_link
-        self.vehicle = Vehicle(vehicle_config(table, cfg.airframe, cfg.home))
+        vcfg = vehicle_config(table, cfg.airframe, cfg.home)
+        plugged = (None if cfg.detector is None
+                   else PluggedDetector(cfg.detector, 1, cfg.airframe, 1.0 / vcfg.control_hz))
+        self.vehicle = Vehicle(vcfg, plugged)
         self.dt = self.vehicle.dt
         self.params = ParamProtocol(table, cfg.sysid, COMPID)
         self.mission = MissionProtocol(cfg.sysid, COMPID)
@@ -509,6 +514,8 @@ class AutopilotNode:
                 self._text(*payload)
             elif kind == "reached":
                 self._broadcast(aftc.MAVLink_mission_item_reached_message(payload))
+            elif kind == "log":
+                log.error("%s", payload)
         if self.mission.current != self.vehicle.mission_seq and not self.mission.busy:
             if 0 <= self.vehicle.mission_seq < len(self.mission.items):
                 self.mission.set_current(self.vehicle.mission_seq)

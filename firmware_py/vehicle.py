@@ -47,11 +47,13 @@ import numpy as np
 from firmware_py.airframe import Airframe
 from firmware_py.core.config import CoreConfig
 from firmware_py.core.estimator_config import EstimatorConfig
-from firmware_py.core.fdi import DETECTED, ESTIMATE_TAU_S, T_DETECT
-from firmware_py.core.flight_core import D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore
+from firmware_py.core.fdi import ESTIMATE_TAU_S
+from firmware_py.core.flight_core import (D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore,
+                                          fdi_outputs)
 from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
 from firmware_py.estimation import StateEstimation
+from firmware_py.fdi_plugin import PluggedDetector
 from firmware_py.frames import Home
 from firmware_py.health import ACCEL, AHRS, BARO, GPS, GYRO, MAG, HealthInputs, sensor_bits
 from firmware_py.mavlink.dialect import aftc
@@ -101,11 +103,13 @@ def vehicle_config(table: ParamTable, airframe: Airframe, home: Home) -> Vehicle
 
 
 class Vehicle:
-    def __init__(self, cfg: VehicleConfig):
+    def __init__(self, cfg: VehicleConfig, detector: PluggedDetector | None = None):
+        """detector: a detector plug-in in the loop of this one vehicle (fdi_plugin.py), if any."""
         self.cfg = cfg
         self.dt = 1.0 / cfg.control_hz
         self.core = FlightCore(cfg.core, cfg.airframe, self.dt)
         self.cstate = CoreState.new(1)
+        self.detector = detector
         self.armed = False
         self.mode = "hold"
         self.t = 0.0
@@ -136,7 +140,7 @@ class Vehicle:
         self._ACC = np.full((1, 3), np.nan)      # the estimator's specific force (NaN on the exact state)
         self._REF = np.zeros((1, NREF))
         self._W = np.zeros((1, 4))
-        self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq)
+        self.events: list[tuple[str, object]] = []   # ("text", (severity, str)), ("reached", seq), ("log", str)
         self.estimation: StateEstimation | None = None   # flying on sensors (estimation.py)
         self._sensor_t = -math.inf       # newest sensor sample's time (the estimator's clock)
         self._seen = {name: math.nan for name in ("gyro", "accel", "mag", "baro", "gps")}
@@ -168,6 +172,8 @@ class Vehicle:
         self._REF[0] = self._ref
         self.core.step(self.cstate, self._X, self._ACC, self._REF, self.t, self._W, self._diag)
         self._w[:] = self._W[0]
+        if self.detector is not None:
+            self._plug_in()
         self._progress(tau)
         self._landing_check(x)
         self._fault_check()
@@ -297,19 +303,29 @@ class Vehicle:
     def gps_lost(self) -> bool:
         return self._gps_lost_at is not None
 
+    def _plug_in(self) -> None:
+        """The detector plug-in's period, contained; its failure said once, the bundled detector on."""
+        self.detector.after_period(self.cstate, self.t, self._diag)
+        for t, _, why, tb in self.detector.new_failures():
+            text = (f"FDI plug-in {self.detector.name} {why}; "
+                    f"the bundled {self.cfg.core.fdi_method} detector flies on")
+            self._text(aftc.MAV_SEVERITY_ERROR, text)
+            self.events.append(("log", f"t = {t:.3f} s: {text}" + (f"\n{tb}" if tb else "")))
+
     def _fault_check(self) -> None:
-        if self.cstate.fdi[0, DETECTED] <= 0.5:      # nothing detected (isolation implies detection)
+        fdi = fdi_outputs(self.cstate, 0)
+        if not fdi.detected:                         # nothing detected (isolation implies detection)
             return
-        if (not self._fault_reported and self.cfg.core.fdi_method == "residual"
-                and self.t < self.cstate.fdi[0, T_DETECT] + ESTIMATE_TAU_S):
+        if (not self._fault_reported and not fdi.plugged and self.cfg.core.fdi_method == "residual"
+                and self.t < fdi.t_detect + ESTIMATE_TAU_S):
             return             # the residual detector's estimate rises for ESTIMATE_TAU_S after isolating
-        iso = self.cstate.isolated[0]
+        iso = fdi.isolated
         if self._fault_reported and iso.sum() == self._isolated_reported.sum():
             return
         if not self._fault_reported:
             self._fault_reported = True
             motors = np.flatnonzero(iso)
-            est = self.cstate.f_filt[0]
+            est = fdi.estimate
             motor = int(motors[0]) + 1 if motors.size else int(np.argmax(est)) + 1
             self._text(aftc.MAV_SEVERITY_CRITICAL,
                        fault_text(motor, float(est[motor - 1]), self.cfg.core.reconfig))
@@ -321,7 +337,7 @@ class Vehicle:
             self._isolated_reported[j] = True
             if self._fault_reported and j != int(np.flatnonzero(iso)[0]):
                 self._text(aftc.MAV_SEVERITY_CRITICAL,
-                           f"Motor {j + 1} also isolated, loss {100 * self.cstate.f_filt[0, j]:.0f}%")
+                           f"Motor {j + 1} also isolated, loss {100 * fdi.estimate[j]:.0f}%")
 
     # ---- commands ------------------------------------------------------------
     def arm(self, force: bool = False) -> str | None:
@@ -547,6 +563,8 @@ class Vehicle:
     def _restart_core(self, x: np.ndarray) -> None:
         """The core afresh (observer, integrals, FDI) and the flight's own state from x."""
         self.cstate = CoreState.new(1)
+        if self.detector is not None:
+            self.detector.reset()
         self._fault_reported, self._retake = False, False
         self._isolated_reported[:] = False
         self._airborne, self._touchdown_s = bool(x[X_Z] > AIRBORNE_ALT), 0.0
@@ -588,7 +606,7 @@ class Vehicle:
     def system_status(self) -> str:
         if self.emergency or (self.armed and not self.plant_ok):
             return "emergency"
-        if self.armed and (self.cstate.fdi[0, DETECTED] > 0.5 or self.gps_lost):
+        if self.armed and (fdi_outputs(self.cstate, 0).detected or self.gps_lost):
             return "critical"
         if self.x is None:
             return "boot"
@@ -596,11 +614,12 @@ class Vehicle:
 
     def snapshot(self) -> VehicleSnapshot:
         d = self._diag[0].copy()           # one copy; the fields below are views of it
-        iso = self.cstate.isolated[0]
+        fdi = fdi_outputs(self.cstate, 0)
+        iso = fdi.isolated
         af = self.cfg.airframe
         n_items = len(self.items)
         mstate, _ = self.mission_state()
-        detected = bool(self.cstate.fdi[0, DETECTED] > 0.5)
+        detected = fdi.detected
         return VehicleSnapshot(
             time_s=self.t, x=None if self.x is None else self.x.copy(), ref=self._ref.copy(),
             att_desired=d[D_ATT:D_ATT + 3], u=d[D_U:D_U + 4], sliding=d[D_S:D_S + 4],
@@ -610,7 +629,7 @@ class Vehicle:
             loss_estimate=d[D_FFILT:D_FFILT + 4], loss_applied=d[D_FAPP:D_FAPP + 4],
             residual=d[D_INJ:D_INJ + 6], detected=detected,
             isolated_mask=int(sum(1 << j for j in range(4) if iso[j])),
-            detection_time_s=float(self.cstate.fdi[0, T_DETECT]) if detected else math.nan,
+            detection_time_s=fdi.t_detect,
             reconfig=self.cfg.core.reconfig, mission_seq=self.mission_seq, mission_total=n_items,
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
             speed_mps=self.speed, load=0.0,

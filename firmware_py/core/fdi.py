@@ -58,7 +58,14 @@ R_SMAX = R_BAND + 1    # each motor's test statistic's largest value so far (4; 
 R_HOLD = R_SMAX + 4    # time left of a hold after a rotor was commanded to zero (1)
 R_ADAPT = R_HOLD + 1   # the thrust scale the allocation adapts to (the common mode, slowly) (1)
 R_READY = R_ADAPT + 1  # 0 until the filters hold a first sample
-NDET = R_READY + 1
+# What the core flew on and what a detector plug-in (fdi_plugin.py) gave it, per vehicle:
+R_ACC = R_READY + 1    # the specific force of the last period (3; what a plug-in is shown)
+R_EXT = R_ACC + 3      # 1 while a plug-in's estimate is the one the reconfiguration uses (1)
+R_EXT_LOSS = R_EXT + 1     # its loss estimate (4)
+R_EXT_ISO = R_EXT_LOSS + 4  # its isolation flags, 0 or 1 (4)
+R_EXT_SCALE = R_EXT_ISO + 4  # its thrust scale (1; 0: none, the allocation as modelled)
+R_EXT_T = R_EXT_SCALE + 1  # the time of its first isolation (1; read while one is isolated)
+NDET = R_EXT_T + 1
 RESIDUAL = 2     # FDI_METHOD of the residual detector (config.FDI_METHODS)
 BAND_HOLD_S = 0.25   # the uncertainty band decays this slowly after a manoeuvre (the filters ring)
 ESTIMATE_TAU_S = 0.3  # an isolated motor's loss estimate: low-passed over this

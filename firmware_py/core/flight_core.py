@@ -2,7 +2,8 @@
 
 Order within a period (measurement x_k in, rotor commands w_k out):
   1. observer: propagate over the last period, new error and injection v_eq
-  2. FDI: loss estimate from v_eq and the last command, detection, isolation
+  2. FDI: loss estimate from v_eq and the last command, detection, isolation (or,
+     with a detector plug-in, fdi_plugin.py, the plug-in's of the last period)
   3. position loop -> desired attitude; SMC -> U_R; reconfiguration gains from
      the *estimated* loss; allocation with saturation -> w_k
 The core sees the measured state only. It has no access to the plant's faults.
@@ -18,8 +19,9 @@ import numpy as np
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
-from firmware_py.core.config import RECONF, FDI_METHOD, CoreConfig
-from firmware_py.core.fdi import (NDET, NFDI, R_ADAPT, R_SCALE, R_SMAX, RESIDUAL, fdi_update, loss_by_inversion,
+from firmware_py.core.config import FDI_METHOD, FMAX, RECONF, CoreConfig
+from firmware_py.core.fdi import (DETECTED, NDET, NFDI, R_ACC, R_ADAPT, R_EXT, R_EXT_ISO, R_EXT_LOSS, R_EXT_SCALE,
+                                  R_EXT_T, R_SCALE, R_SMAX, RESIDUAL, T_DETECT, fdi_update, loss_by_inversion,
                                   loss_by_polynomial, loss_by_residual)
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import VEL, injection, observer_update
@@ -74,11 +76,53 @@ class CoreState(NamedTuple):
                                                  "f_filt", "timers", "isolated", "fdi", "det"))
 
 
+class FdiOutputs(NamedTuple):
+    """What a vehicle's FDI says: a detector plug-in's while it flies, else the bundled one's."""
+    detected: bool
+    t_detect: float        # s (NaN: nothing detected)
+    isolated: np.ndarray   # (4,) bool
+    estimate: np.ndarray   # (4,) each motor's loss estimate
+    plugged: bool          # the plug-in's
+
+
+def fdi_outputs(cs: CoreState, i: int) -> FdiOutputs:
+    det = cs.det[i]
+    if det[R_EXT] > 0.0:
+        iso = det[R_EXT_ISO:R_EXT_ISO + 4] > 0.0
+        return FdiOutputs(bool(iso.any()), float(det[R_EXT_T]) if iso.any() else np.nan, iso,
+                          det[R_EXT_LOSS:R_EXT_LOSS + 4].copy(), True)
+    detected = bool(cs.fdi[i, DETECTED] > 0.5)
+    return FdiOutputs(detected, float(cs.fdi[i, T_DETECT]) if detected else np.nan, cs.isolated[i].copy(),
+                      cs.f_filt[i].copy(), False)
+
+
 @kernel
 def scratch():
     """Work arrays of one vehicle's period (allocated once per caller, not per period)."""
     return (np.ones(4), np.empty(NX), np.empty(NX), np.empty(6), np.empty(4), np.empty(4),
             np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3))
+
+
+@kernel
+def detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, a0, f_raw, f_app):
+    """The bundled detector's period for vehicle i (cp[FDI_METHOD]): the loss estimate, detection
+    and isolation in cs, the loss the reconfiguration may use in f_app. Its inputs: the measured
+    state x, the specific force acc, the observer's injection inj and the command the rotors
+    followed over the period (cs's last command)."""
+    w_prev = cs[CS_W_PREV]
+    isolated = cs[CS_ISOLATED]
+    det = cs[CS_DET]
+    method = cp[FDI_METHOD]
+    if method == RESIDUAL:
+        loss_by_residual(x, acc, w_prev[i], isolated[i], det[i], cp, af, dt, ones, a0, f_raw)
+    elif method == 1.0:
+        loss_by_polynomial(inj, poly, f_raw)
+    else:
+        loss_by_inversion(inj, x, w_prev[i], af, f_raw)
+    fdi_update(f_raw, cs[CS_F_FILT][i], cs[CS_TIMERS][i], isolated[i], cs[CS_FDI][i], x, cp, dt, t, f_app, det[i])
+    timers = cs[CS_TIMERS]
+    for j in range(4):
+        det[i, R_SMAX + j] = max(det[i, R_SMAX + j], timers[i, j])
 
 
 @kernel
@@ -94,9 +138,6 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     w_prev = cs[CS_W_PREV]
     started = cs[CS_STARTED]
     f_filt = cs[CS_F_FILT]
-    timers = cs[CS_TIMERS]
-    isolated = cs[CS_ISOLATED]
-    fdi = cs[CS_FDI]
     det = cs[CS_DET]
     ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
     mode = int(cp[RECONF])
@@ -109,15 +150,15 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
             e[i, j] = 0.0
         started[i] = True
     injection(e[i], cp, inj)
-    # 2. FDI
-    method = cp[FDI_METHOD]
-    if method == RESIDUAL:
-        loss_by_residual(x, acc, w_prev[i], isolated[i], det[i], cp, af, dt, ones, a0, f_raw)
-    elif method == 1.0:
-        loss_by_polynomial(inj, poly, f_raw)
+    # 2. FDI: the bundled detector always runs (a plug-in that fails falls back on it, warm)
+    detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, a0, f_raw, f_app)
+    plugged = det[i, R_EXT] > 0.0
+    if plugged:
+        for j in range(4):
+            f_app[j] = min(max(det[i, R_EXT_LOSS + j], 0.0), cp[FMAX]) if det[i, R_EXT_ISO + j] > 0.0 else 0.0
+        scale = det[i, R_EXT_SCALE]
     else:
-        loss_by_inversion(inj, x, w_prev[i], af, f_raw)
-    fdi_update(f_raw, f_filt[i], timers[i], isolated[i], fdi[i], x, cp, dt, t, f_app, det[i])
+        scale = det[i, R_ADAPT] if cp[FDI_METHOD] == RESIDUAL else 0.0
     # 3. control
     phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
     att[0] = phi_d
@@ -130,9 +171,9 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     integrate = x[X_Z] > 0.02 or ref[REF_Z] > 0.02
     smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
     motor_gains(f_app, mode, gains)
-    if method == RESIDUAL and det[i, R_ADAPT] > 0.0:       # the thrust scale adapted to (fdi.py)
+    if scale > 0.0:                        # the thrust scale adapted to (fdi.py)
         for j in range(4):
-            gains[j] /= det[i, R_ADAPT]
+            gains[j] /= scale
     allocate(u, gains, af, w)
     for j in range(4):
         W_out[i, j] = w[j]
@@ -141,10 +182,11 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         diag[i, D_FRAW + j] = f_raw[j]
         diag[i, D_FAPP + j] = f_app[j]
         diag[i, D_S + j] = s[j]
-        diag[i, D_FFILT + j] = f_filt[i, j]
-        det[i, R_SMAX + j] = max(det[i, R_SMAX + j], timers[i, j])
+        diag[i, D_FFILT + j] = det[i, R_EXT_LOSS + j] if plugged else f_filt[i, j]
         diag[i, D_STAT + j] = det[i, R_SMAX + j]
-    diag[i, D_SCALE] = det[i, R_SCALE] if method == RESIDUAL else np.nan
+    diag[i, D_SCALE] = det[i, R_SCALE] if cp[FDI_METHOD] == RESIDUAL else np.nan
+    for j in range(3):
+        det[i, R_ACC + j] = acc[j]
     for j in range(3):
         diag[i, D_ATT + j] = att[j]
     for j in range(6):
@@ -158,6 +200,13 @@ def _core_step(X, ACC, REF, t, dt, CP, af, poly, cs, W_out, diag):
     scr = scratch()
     for i in range(X.shape[0]):            # each vehicle its own gains and settings
         core_vehicle(i, X[i], ACC[i], REF[i], t, dt, CP[i], af, poly, cs, W_out, diag, scr)
+
+
+@vehicle_loop
+def _detect_step(X, ACC, INJ, t, dt, CP, af, poly, cs):
+    ones, a0, f_raw, f_app = np.ones(4), np.empty(NX), np.empty(4), np.empty(4)
+    for i in range(X.shape[0]):
+        detect(i, X[i], ACC[i], INJ[i], t, dt, CP[i], af, poly, cs, ones, a0, f_raw, f_app)
 
 
 class FlightCore:
@@ -202,3 +251,13 @@ class FlightCore:
             self._state, self._arrays = state, tuple(state)
         _core_step(X, ACC, REF, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly,
                    self._arrays, W_out, diag)
+
+    def detect(self, state: CoreState, X: np.ndarray, ACC: np.ndarray, INJ: np.ndarray, W_applied: np.ndarray,
+               t: float) -> None:
+        """The bundled detector's period alone (fdi_plugin.BundledDetector): X, ACC as `step`
+        takes them, INJ (N, 6) the observer's injection, W_applied (N, 4) the commands the rotors
+        followed over the period; the estimates, detection and isolation in state."""
+        state.w_prev[:] = W_applied
+        if state is not self._state:
+            self._state, self._arrays = state, tuple(state)
+        _detect_step(X, ACC, INJ, float(t), self.dt, self._cp_for(X.shape[0]), self.af, self.poly, self._arrays)

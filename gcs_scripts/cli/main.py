@@ -37,6 +37,9 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fdi", choices=list(FDI_METHODS), default="residual",
                    help="fault detector: the IMU residual detector (default; docs/fdi.md), inversion of "
                         "the observer's injection (the paper's world's), or the paper's polynomial")
+    p.add_argument("--fdi-plugin", metavar="SPEC", default="",
+                   help="a fault detector plug-in (MODULE:CLASS, FILE.py:CLASS or bundled:METHOD; docs/fdi.md) "
+                        "in place of --fdi's, which runs beside it and takes over if it fails; at Python speed")
     p.add_argument("--paper-position-loop", action="store_true",
                    help="eq (37) as printed: PD without reference feed-forward")
     p.add_argument("--control-hz", type=positive, default=500.0)
@@ -64,7 +67,10 @@ def sim_config_from(args):
                          faults=tuple(args.fault), core=core,
                          airframe=load_airframe("pelican").with_(motor_tau_s=args.motor_tau),
                          control_hz=args.control_hz, physics_substeps=args.physics_substeps,
-                         world=world.from_args(args))
+                         world=world.from_args(args), fdi_plugin=args.fdi_plugin)
+        if args.fdi_plugin:
+            from firmware_py.fdi_plugin import load_detector
+            load_detector(args.fdi_plugin)                # a bad spec said now, not mid-flight
     except (ValueError, OSError, json.JSONDecodeError) as e:
         raise UserError(str(e)) from None
     return cfg

@@ -45,6 +45,9 @@ def add_parser(sub) -> None:
     p.add_argument("--fault", type=_fault_arg, action="append", default=[], metavar="[I=]M:L@T",
                    help="plant fault, e.g. 1:0.55@40 (all vehicles) or 1=2:0.3@30 (instance 1 only)")
     p.add_argument("--reconfig", choices=["none", "addition", "scaling"], default="addition")
+    p.add_argument("--fdi-plugin", metavar="SPEC", default="",
+                   help="a fault detector plug-in for every autopilot (MODULE:CLASS, FILE.py:CLASS or "
+                        "bundled:METHOD; docs/fdi.md); the bundled one runs beside it and takes over if it fails")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="as fast as the CPUs allow (default)")
     clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time times X")
@@ -119,6 +122,13 @@ def run(args) -> int:
         the_world = world.from_args(args)
     except ValueError as err:
         raise UserError(str(err)) from None
+    if args.fdi_plugin:
+        from firmware_py.fdi_plugin import absolute_spec, load_detector
+        try:
+            load_detector(args.fdi_plugin)                  # a bad spec said here, not by a dead autopilot
+        except ValueError as err:
+            raise UserError(f"--fdi-plugin: {err}") from None
+        args.fdi_plugin = absolute_spec(args.fdi_plugin)   # the autopilots run elsewhere
     out = Path(args.out)
     if args.no_script:
         return _interactive(args, lockstep, speedup, params, out, the_world)
@@ -128,7 +138,7 @@ def run(args) -> int:
     sc = Scenario(mission=items, mission_name=args.mission, start=start, faults=faults,
                   params=tuple(mission_params) + tuple(params), lockstep=lockstep, speedup=speedup,
                   realtime_scheduling=args.rt, instances=args.instances, first_instance=args.first_instance,
-                  max_sim_s=args.max_time, world=the_world)
+                  max_sim_s=args.max_time, world=the_world, fdi_plugin=args.fdi_plugin)
     t0 = time.monotonic()
     with _sigterm_interrupts():
         results = run_scenario(sc, out)
@@ -272,6 +282,7 @@ def _interactive(args, lockstep: bool, speedup: float, params, out: Path, the_wo
             sim_args = [a for i, f in faults if i is None or i == k for a in ("--fault", str(f))]
             sim_args += [*the_world.to_args(), "--world-vehicle", str(k)]
             ap_args = [a for name, value in params for a in ("--param", f"{name}={value}")]
+            ap_args += ["--fdi-plugin", args.fdi_plugin] if args.fdi_plugin else []
             if args.rt:
                 rt_ap, rt_sim = realtime_args(k)
                 ap_args, sim_args = ap_args + rt_ap, sim_args + rt_sim

@@ -150,7 +150,18 @@ def record_summary(rec) -> dict:
         s["world"]["takeoff_plant_time_s"] = float(rec.t_takeoff[0])
     if rec.x_est is not None:
         s["estimate_error"] = estimate_error(rec.x[:, 0], rec.x_est[:, 0])
+        s["tracking"].update(estimate_tracking(rec.t, rec.x_est[:, 0, X_POS], rec.ref[:, 0, REF_POS], onset))
     return s
+
+
+def estimate_tracking(t: np.ndarray, pos_est: np.ndarray, pos_ref: np.ndarray, onset: float | None) -> dict:
+    """RMS distance of the autopilot's estimated position to the reference, before and after
+    onset: the control's error as the autopilot sees it (the truth's error adds the estimator's)."""
+    ok = np.all(np.isfinite(pos_est), axis=1)
+    err = np.linalg.norm(pos_est - pos_ref, axis=1)
+    before = ok & ((t < onset) if onset is not None else True)
+    after = ok & (t >= onset) if onset is not None else np.zeros_like(ok)
+    return {"rms_est_pos_err_before_fault_m": _rms(err[before]), "rms_est_pos_err_after_fault_m": _rms(err[after])}
 
 
 def estimate_error(x: np.ndarray, x_est: np.ndarray) -> dict:

@@ -94,8 +94,12 @@ class Bench:
             raise ValueError("flights: fault-free and faulty counts >= 0, at least one flight")
         if not self.detectors or len(set(self.detectors)) != len(self.detectors):
             raise ValueError("detectors: at least one, none repeated")
-        if bad := set(self.detectors) - set(FDI_METHODS):
-            raise ValueError(f"unknown detector {sorted(bad)[0]!r}: one of {', '.join(FDI_METHODS)}")
+        if bad := {d for d in self.detectors if not is_plugin(d)} - set(FDI_METHODS):
+            raise ValueError(f"unknown detector {sorted(bad)[0]!r}: one of {', '.join(FDI_METHODS)}, "
+                             "or a plug-in MODULE:CLASS (FILE.py:CLASS)")
+        for d in filter(is_plugin, self.detectors):
+            from firmware_py.fdi_plugin import load_detector
+            load_detector(d)                     # a bad plug-in said before any flight
         if not self.trajectories or (bad := set(self.trajectories) - set(TRAJECTORIES)):
             raise ValueError(f"trajectories: one or more of {', '.join(TRAJECTORIES)}")
         if not (np.isfinite(self.duration_s) and 20.0 <= self.duration_s <= 3600.0):
@@ -117,6 +121,11 @@ class Bench:
         their defaults); stored on each line so a resume can tell another bench's file."""
         return {"profile": self.profile, "duration_s": float(self.duration_s), "seed": self.seed,
                 "log_hz": float(self.log_hz), "trajectories": list(self.trajectories), "fdi": fdi_settings()}
+
+
+def is_plugin(detector: str) -> bool:
+    """A detector plug-in's spec (fdi_plugin.py), flown beside the default bundled detector."""
+    return ":" in detector
 
 
 def fdi_settings() -> dict:
@@ -169,16 +178,21 @@ def sim_config(bench: Bench, f: Flight):
     from sim_bridge.runners.flight import SimConfig
     faults = (MotorFault(f.motor, f.loss, f.onset_s),) if f.faulty else ()
     return SimConfig(trajectory=f.trajectory, duration_s=bench.duration_s, faults=faults,
-                     core=CoreConfig(gains=load_gains("default"), fdi_method=f.detector),
-                     log_hz=bench.log_hz, fault_free_companion=False, world=world_of(bench, f))
+                     core=CoreConfig(gains=load_gains("default"),
+                                     **({} if is_plugin(f.detector) else {"fdi_method": f.detector})),
+                     log_hz=bench.log_hz, fault_free_companion=False, world=world_of(bench, f),
+                     fdi_plugin=f.detector if is_plugin(f.detector) else "")
 
 
 def flight_result(rec, f: Flight) -> dict:
     """What the report needs of one flight: outcome, detection, isolation, the loss estimate
-    and the test statistic's maxima (for the ROC)."""
+    and the test statistic's maxima (for the ROC; a plug-in's: its largest loss estimate)."""
     from firmware_py.core.flight_core import D_FFILT, D_STAT
     t = rec.t
-    smax = np.nanmax(rec.diag[:, 0, D_STAT:D_STAT + 4], axis=1)     # the running maximum (flight_core)
+    if is_plugin(f.detector):
+        smax = np.maximum.accumulate(np.nan_to_num(np.nanmax(rec.diag[:, 0, D_FFILT:D_FFILT + 4], axis=1)))
+    else:
+        smax = np.nanmax(rec.diag[:, 0, D_STAT:D_STAT + 4], axis=1)     # the running maximum (flight_core)
     onset = f.onset_s if f.faulty else np.inf
     before = np.nonzero(t < onset)[0]
     after = np.nonzero(t < onset + STAT_WINDOW_S)[0]

@@ -7,7 +7,8 @@ Definitions (docs/fdi_benchmark.md):
   motors isolated are exactly the faulty one; delay is t_detect - onset;
 - loss-estimate error: |mean estimate over onset + 1..3 s - true loss|, flights still flying then;
 - ROC: each detector's own test statistic (the residual detector's CUSUM, loss x s; the
-  inversion's and polynomial's time above FDI_THR, s) against a threshold: false alarms per
+  inversion's and polynomial's time above FDI_THR, s; a plug-in's largest loss estimate,
+  its own statistic unknown to the bench) against a threshold: false alarms per
   hour from its maximum over fault-free flights, detection from its maximum within 1 s of
   onset over faulty flights of at least MIN_LOSS.
 """
@@ -38,8 +39,10 @@ def fa_upper_95(count: int, hours: float) -> float | None:
     return float(chi2.ppf(0.95, 2 * (count + 1)) / 2.0 / hours)
 
 
-def threshold_of(detector: str, fdi: dict) -> float:
-    """The threshold a detector's test statistic (D_STAT) is held against."""
+def threshold_of(detector: str, fdi: dict) -> float | None:
+    """The threshold a detector's test statistic (D_STAT) is held against (a plug-in's: unknown)."""
+    if ":" in detector:
+        return None
     return fdi["fdi_cusum_h"] if detector == "residual" else fdi["fdi_persistence_s"]
 
 

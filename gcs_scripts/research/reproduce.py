@@ -5,6 +5,7 @@ says how they compare with the paper (docs/reproduction.md is this report).
 """
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -12,13 +13,15 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from firmware_py.core.calibration import load_calibration
 from firmware_py.core.config import CoreConfig, load_gains
 from gcs_scripts.logs import figures
 from firmware_py.files import write_atomic
 from gcs_scripts.logs.metrics import clean_json, record_summary
 from sim_bridge.plant.faults import MotorFault
-from sim_bridge.plant.world import PAPER
+from sim_bridge.plant.world import PAPER, World
 from sim_bridge.runners.offline import SimConfig, simulate
 
 MODES = ("none", "addition", "scaling")
@@ -26,6 +29,7 @@ TRAJECTORIES = ("helix", "square")
 PAPER_FAULT = MotorFault(1, 0.55, 40.0)
 SWEEP_LOSSES = tuple(round(0.05 * i, 2) for i in range(19))      # 0 .. 0.90
 SURVIVAL_DEV_M = 1.0
+REALISTIC_SEEDS = tuple(range(10))     # each flight its own airframe draw, gusts and sensor noise
 
 
 SURVIVAL_YAW_RAD = 0.1
@@ -58,6 +62,23 @@ def scenario(trajectory: str, reconfig: str, faults=(PAPER_FAULT,), duration: fl
     core.setdefault("fdi_method", "inversion")
     return SimConfig(trajectory=trajectory, duration_s=duration, faults=tuple(faults),
                      core=CoreConfig(gains=gains, reconfig=reconfig, **core), world=PAPER)
+
+
+def realistic_world(seed: int) -> World:
+    """The real world of the paper's scenarios: the 6-DOF rigid body, PX4 Gazebo's sensor noise
+    through the autopilot's EKF, the realistic airframe draw (the autopilot keeps the nominal
+    model) and moderate Dryden turbulence; seed draws the airframe, the gusts and the noise."""
+    from sim_bridge.plant.uncertainty import parse_uncertainty
+    from sim_bridge.plant.wind_params import WindParams
+    return World(plant="6dof", sensors="realistic", uncertainty=parse_uncertainty("realistic"),
+                 uncertainty_text="realistic", wind=WindParams(turbulence="moderate"), uncertainty_seed=seed,
+                 wind_seed=seed, sensor_seed=seed)
+
+
+def realistic_scenario(trajectory: str, reconfig: str, seed: int) -> SimConfig:
+    """The paper's scenario in the real world, with the autopilot's default FDI (residual)."""
+    return SimConfig(trajectory=trajectory, duration_s=100.0, faults=(PAPER_FAULT,),
+                     core=CoreConfig(gains=load_gains("default"), reconfig=reconfig), world=realistic_world(seed))
 
 
 def _summary(cfg: SimConfig) -> dict:
@@ -100,6 +121,7 @@ def reproduce(out: Path, sweep: bool = True, quick: bool = False) -> Path:
     plot_paper_scenarios(paper, fig_dir)
     md = _md_header() + _md_modes(paper) + _md_table2(paper)
     if not quick:
+        md += _md_realistic(fly_realistic(), paper)
         md += _md_estimators(fly_estimators())
     if sweep and not quick:
         summaries = fly_sweep()
@@ -136,6 +158,49 @@ def fly_paper_scenarios() -> PaperFlights:
 
 
 ESTIMATOR_CASES = tuple((tr, m, loss) for tr in TRAJECTORIES for m in (1, 2, 3, 4) for loss in (0.2, 0.55, 0.7))
+
+
+def fly_realistic(seeds=REALISTIC_SEEDS, trajectories=TRAJECTORIES, modes=MODES) -> dict:
+    """(trajectory, reconfig) -> the summaries of its flights in the real world, one per seed."""
+    keys = [(tr, m) for tr in trajectories for m in modes]
+    sums = _map([realistic_scenario(tr, m, s) for tr, m in keys for s in seeds])
+    n = len(seeds)
+    return {k: sums[i * n:(i + 1) * n] for i, k in enumerate(keys)}
+
+
+def realistic_row(summaries: list[dict]) -> dict:
+    """The figures of one scenario's flights: counts, medians and 95th percentiles."""
+    def values(get):
+        out = []
+        for s in summaries:
+            try:
+                v = get(s)
+            except (KeyError, TypeError):
+                v = None
+            if v is not None:
+                out.append(float(v))
+        return out
+
+    def pct(get, q):
+        v = values(get)
+        return float(np.percentile(v, q)) if v else None
+
+    n = len(summaries)
+    right = [s for s in summaries if s["fault_estimate"]["isolated_motor"] == PAPER_FAULT.motor]
+    return {
+        "flights": n, "completed": sum(s["completed"] for s in summaries), "isolated_motor_1": len(right),
+        "delay_median_s": pct(lambda s: s["fault_estimate"]["detection_delay_s"], 50),
+        "delay_max_s": pct(lambda s: s["fault_estimate"]["detection_delay_s"], 100),
+        "loss_at_1s_median": pct(lambda s: s["fault_estimate"]["loss_at_onset_plus_1s"], 50),
+        "rms_err_after_median_m": pct(lambda s: s["tracking"]["rms_pos_err_after_fault_m"], 50),
+        "rms_err_after_p95_m": pct(lambda s: s["tracking"]["rms_pos_err_after_fault_m"], 95),
+        "rms_est_err_after_median_m": pct(lambda s: s["tracking"]["rms_est_pos_err_after_fault_m"], 50),
+        "rms_est_err_after_p95_m": pct(lambda s: s["tracking"]["rms_est_pos_err_after_fault_m"], 95),
+        "rms_dev_median_m": pct(lambda s: s["tracking"]["rms_dev_from_fault_free_m"], 50),
+        "max_att_err_median_rad": pct(lambda s: s["tracking"]["max_roll_pitch_err_after_fault_rad"], 50),
+        "estimator_pos_err_median_m": pct(lambda s: math.hypot(s["estimate_error"]["position_horizontal_m"],
+                                                               s["estimate_error"]["position_vertical_m"]), 50),
+    }
 
 
 def fly_estimators() -> list[list]:
@@ -250,6 +315,34 @@ def _md_table2(paper: PaperFlights) -> list[str]:
             "reference by about kd·v/kp); with feed-forward of the reference velocity and acceleration",
             f"(the default) it is {_fmt(ff['tracking']['rms_pos_err_before_fault_m'])} m / "
             f"{_fmt(ff['tracking']['rms_pos_err_after_fault_m'])} m.", ""]
+
+
+def _md_realistic(real: dict, paper: PaperFlights) -> list[str]:
+    hdr = ["path", "reconfig", "world", "flights", "completed", "motor 1 isolated", "delay median / max [s]",
+           "F̂ at +1 s (median)", "RMS err after, truth [m] median / p95", "RMS err after, estimate [m] median / p95",
+           "RMS dev. from fault-free [m]", "max roll/pitch err [rad]", "estimator pos. err [m]"]
+    rows = []
+    for (tr, mode), sums in real.items():
+        ideal = realistic_row([paper.summaries[tr, mode]])
+        for world, r in (("ideal", ideal), ("realistic", realistic_row(sums))):
+            rows.append([tr, mode, world, r["flights"], r["completed"], r["isolated_motor_1"],
+                         f"{_fmt(r['delay_median_s'])} / {_fmt(r['delay_max_s'])}", r["loss_at_1s_median"],
+                         f"{_fmt(r['rms_err_after_median_m'])} / {_fmt(r['rms_err_after_p95_m'])}",
+                         f"{_fmt(r['rms_est_err_after_median_m'])} / {_fmt(r['rms_est_err_after_p95_m'])}",
+                         r["rms_dev_median_m"], r["max_att_err_median_rad"], r["estimator_pos_err_median_m"]])
+    n = len(next(iter(real.values())))
+    return ["## The paper's scenarios in the real world", "",
+            f"The same scenarios (55 % loss of motor 1 at 40 s, 100 s) in the real world, {n} flights each",
+            f"(seeds {REALISTIC_SEEDS[0]}-{REALISTIC_SEEDS[-1]}: each its own airframe draw, gusts and sensor noise):",
+            "the 6-DOF rigid body, PX4 Gazebo's sensor noise through the autopilot's EKF, the realistic",
+            "airframe draw (mass 10 %, inertia 20 %, b and d 5 %, per motor 3 %, arm 2 %, motor lag",
+            "20-50 ms; the autopilot keeps the nominal model), moderate Dryden turbulence; the FDI is the",
+            "autopilot's default, the residual detector (docs/fdi.md). Beside each, the ideal world's row",
+            "(the table above's flight). *Truth*: the plant's position against the reference; *estimate*:",
+            "the autopilot's estimated position against it, the control's error as the autopilot sees it",
+            "(the truth's adds the estimator's error, a GPS drift of 0.2 m horizontal and 0.3 m vertical",
+            "that no controller can see).", "",
+            _table(hdr, rows), ""]
 
 
 def _md_estimators(rows: list[list]) -> list[str]:

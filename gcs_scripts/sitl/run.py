@@ -56,6 +56,7 @@ class Scenario:
     max_sim_s: float = 600.0             # safety limit of simulated time
     wall_timeout_s: float = 600.0
     world: World = PAPER                 # each vehicle k draws as vehicle k of the world's seeds
+    fdi_plugin: str = ""                 # a detector plug-in spec for every autopilot (fdi_plugin.py)
 
 
 @dataclass
@@ -227,6 +228,7 @@ def run_scenario(sc: Scenario, out: Path, *, show_progress: bool = True) -> list
             sim_args = ["--start", ",".join(str(float(c)) for c in sc.start)] if sc.start else []
             sim_args += [*sc.world.to_args(), "--world-vehicle", str(k)]
             ap_args = [a for name, value in sc.params for a in ("--param", f"{name}={value}")]
+            ap_args += ["--fdi-plugin", sc.fdi_plugin] if sc.fdi_plugin else []
             if sc.lockstep and 2 * sc.instances > (os.cpu_count() or 1):
                 # more processes than cores: polling for the partner would take the core
                 # the partner needs, so wait in epoll

@@ -31,13 +31,13 @@ from firmware_py.core.estimator import (GPS_EPH, GPS_EPV, GPS_POS, GPS_SACC, GPS
                                         NEW_GPS, NEW_MAG, NGPS, NIMU, NNEW, ES_ST, EkfState, ekf_converged, ekf_fuse_level,
                                         ekf_output, ekf_scratch, ekf_vehicle_step, wrap_pi)
 from firmware_py.core.estimator_state import DID_POS, NEC, S_ALIGNED, S_AWX
-from firmware_py.core.fdi import DETECTED, T_DETECT
-from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, scratch
+from firmware_py.core.flight_core import ND, CoreState, FlightCore, core_vehicle, fdi_outputs, scratch
 from firmware_py.core.jit import big_kernel, kernel, on_threads, thread_loop
 from firmware_py.core.reference import NREF, REF_X, REF_Y, REF_Z
 from firmware_py.core.state import NX, X_PSI, X_X, X_Y, X_Z
 from firmware_py.core.trajectories import make_trajectory
 from firmware_py.mavlink.hil_sensors import FIELDS_MAG, FIELDS_PRESSURE_ALT
+from firmware_py.fdi_plugin import Detector, PluggedDetector, load_detector
 from firmware_py.vehicle import vehicle_config
 from sim_bridge.plant import dynamics, rigid_body, sensors, wind
 from sim_bridge.plant.body_params import BP_G, NBP
@@ -51,7 +51,7 @@ from sim_bridge.runners.flight import (CHECK_EVERY, FAIL_NOT_SETTLED, SETTLE_MAX
                                         autopilot_table, failure_code, failure_text, initial_state)
 
 SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", "crash_speed_mps",
-          "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad")
+          "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad", "fdi_plugin")
 CHUNK_S = 2.0              # simulated time per call of the compiled loop (progress, noise draws)
 SENSED_CHUNK_S = 0.5       # with sensors: their normals for a chunk are ~13 per period per vehicle
 
@@ -325,11 +325,7 @@ def _reference_tables(cfgs: Sequence[SimConfig], t_all: np.ndarray) -> tuple[np.
     return np.ascontiguousarray(np.stack([tables[k] for k in uniq], axis=1)), which
 
 
-def simulate_batch(cfgs: Sequence[SimConfig],
-                   progress: Callable[[float, int], None] | None = None) -> list[FlightRecord]:
-    """One FlightRecord per config, as if each had been flown alone. progress(t, flying) is
-    called after each stretch of simulated time (CHUNK_S; SENSED_CHUNK_S with sensors)."""
-    cfgs = [replace(c, fault_free_companion=False) for c in cfgs]
+def _check_shared(cfgs: Sequence[SimConfig]) -> None:
     if not cfgs:
         raise ValueError("an empty batch")
     base = cfgs[0]
@@ -343,6 +339,18 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             if getattr(c.world, name) != getattr(base.world, name):
                 raise ValueError(f"a batch shares its {name}: {getattr(c.world, name)!r} != "
                                  f"{getattr(base.world, name)!r}")
+
+
+def simulate_batch(cfgs: Sequence[SimConfig],
+                   progress: Callable[[float, int], None] | None = None,
+                   detector: Detector | None = None) -> list[FlightRecord]:
+    """One FlightRecord per config, as if each had been flown alone. progress(t, flying) is
+    called after each stretch of simulated time (CHUNK_S; SENSED_CHUNK_S with sensors).
+    detector: a detector plug-in object for the whole batch (else the configs' fdi_plugin
+    spec, if any): the loop then steps a period at a time, the plug-in called after each."""
+    cfgs = [replace(c, fault_free_companion=False) for c in cfgs]
+    _check_shared(cfgs)
+    base = cfgs[0]
     wall0 = time.perf_counter()
     n = len(cfgs)
     dt = 1.0 / base.control_hz
@@ -364,6 +372,10 @@ def simulate_batch(cfgs: Sequence[SimConfig],
     rngs = {i: np.random.default_rng(cfgs[i].noise_seed) for i in noisy}
     sensed = base.world.sensors == "realistic"
     chunk = max(1, int(round((SENSED_CHUNK_S if sensed else CHUNK_S) * base.control_hz)))
+    if detector is None and base.fdi_plugin:
+        detector = load_detector(base.fdi_plugin)
+    plugged = None if detector is None else PluggedDetector(detector, n, base.airframe, dt)
+    fly_chunk = 1 if plugged else chunk            # the plug-in: after every period
 
     nlog = (steps + every - 1) // every
     # vehicle-major, so that each vehicle's samples are contiguous and its record is a view
@@ -388,10 +400,10 @@ def simulate_batch(cfgs: Sequence[SimConfig],
                 break
         late = alive & ~sensing.settled
         alive[late], k_end[late], why[late] = False, 0, FAIL_NOT_SETTLED
-    for k0 in range(0, steps, chunk):
+    for k0 in range(0, steps, fly_chunk):
         if not alive.any():
             break
-        k1 = min(steps, k0 + chunk)
+        k1 = min(steps, k0 + fly_chunk)
         noise = no_noise[0]
         if noisy:
             # the Plant's draws: one standard_normal(NX) per period, in order
@@ -400,26 +412,33 @@ def simulate_batch(cfgs: Sequence[SimConfig],
                 noise[i] = rngs[i].standard_normal((k1 - k0, NX))
         on_threads(_fly, n, (k0, k1, steps, every, dt, False), refs, which, *bundles, (noise, std), limits,
              outcome, tuple(log), world.arrays(), sensing.arrays())
-        if progress:
+        if plugged:
+            plugged.after_period(cs, k0 * dt, diag, alive)
+        if progress and (not plugged or k1 % chunk == 0 or k1 == steps):
             progress(k1 * dt, int(alive.sum()))
-    return _records(cfgs, log, outcome, status, cs, sensing, every, dt, time.perf_counter() - wall0)
+    return _records(cfgs, log, outcome, status, cs, sensing, every, dt, time.perf_counter() - wall0,
+                    plugged.failures if plugged else ())
 
 
-def _records(cfgs, log, outcome, status, cs, sensing: _Sensing, every: int, dt: float, wall: float):
-    """Each member's FlightRecord: views of the batch's log up to the samples it flew."""
+def _records(cfgs, log, outcome, status, cs, sensing: _Sensing, every: int, dt: float, wall: float,
+             failures=()):
+    """Each member's FlightRecord: views of the batch's log up to the samples it flew; its FDI's
+    outputs (a plug-in's while it flew, fdi_outputs) and its plug-in's failures."""
     alive, k_end, why = outcome
     n = len(cfgs)
     log_t = (np.arange(log[0].shape[1]) * every) * dt
     records = []
     for i, c in enumerate(cfgs):
         n_i = (k_end[i] + every - 1) // every            # the samples it flew
+        fdi = fdi_outputs(cs, i)
         x, ref, wc, w, d, eff = (a[i, :n_i, None] for a in log[:6])        # (T, 1, width) views
         records.append(FlightRecord(
             config=c, t=log_t[:n_i], x=x, ref=ref, w_cmd=wc, w=w, diag=d, eff_true=eff,
             status=status[i:i + 1].copy(), completed=bool(alive[i]),
             end_reason=failure_text(int(why[i]), c) or "duration reached",
             sim_time_s=k_end[i] * dt, wall_time_s=wall / n,
-            detected=cs.fdi[i:i + 1, DETECTED] > 0.5, t_detect=cs.fdi[i:i + 1, T_DETECT].copy(),
-            isolated=cs.isolated[i:i + 1].copy(), f_est_final=cs.f_filt[i:i + 1].copy(),
-            x_est=log[6][i, :n_i, None] if sensing.on else None, t_takeoff=sensing.t0[i:i + 1] / 1e6))
+            detected=np.array([fdi.detected]), t_detect=np.array([fdi.t_detect if fdi.detected else 0.0]),
+            isolated=fdi.isolated[None], f_est_final=fdi.estimate[None],
+            x_est=log[6][i, :n_i, None] if sensing.on else None, t_takeoff=sensing.t0[i:i + 1] / 1e6,
+            detector_failures=tuple((t, why) for t, j, why, _ in failures if j is None or j == i)))
     return records

@@ -59,6 +59,10 @@ class SimConfig:
     # The world (sim_bridge/plant/world.py): physics, true airframe draw, wind. A fault-free
     # twin flies the same airframe in the same wind.
     world: World = PAPER
+    # A detector plug-in flown in place of the bundled FDI (firmware_py/fdi_plugin.py: a spec,
+    # MODULE:CLASS, FILE.py:CLASS or bundled:METHOD; '' none). The bundled one (core.fdi_method)
+    # runs beside it and takes over if it fails. The batch flies it at Python speed.
+    fdi_plugin: str = ""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
@@ -110,6 +114,7 @@ class FlightRecord:
     x_est: np.ndarray | None = None   # (T, N, NX) the autopilot's estimate, when it flew on sensors
     t_takeoff: np.ndarray | None = None   # (N,) plant time (s) at t = 0 of the flight: 0, or the
                                           # end of the estimator's settling on the ground
+    detector_failures: tuple = ()         # ((t, why), ...) of vehicle 0's detector plug-in (fdi_plugin.py)
 
 
 def initial_state(ref0: np.ndarray) -> np.ndarray:

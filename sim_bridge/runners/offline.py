@@ -19,10 +19,10 @@ from dataclasses import replace
 import numpy as np
 
 from firmware_py import first_period
-from firmware_py.core.fdi import DETECTED, T_DETECT
-from firmware_py.core.flight_core import ND
+from firmware_py.core.flight_core import ND, fdi_outputs
 from firmware_py.core.reference import NREF
 from firmware_py.core.state import NX, X_PSI, X_X, X_Y, X_Z
+from firmware_py.fdi_plugin import PluggedDetector, load_detector
 from firmware_py.mavlink.hil_sensors import hil_gps_from_message, hil_gps_message
 from firmware_py.vehicle import Vehicle, vehicle_config
 from sim_bridge.plant.plant import Plant
@@ -101,7 +101,7 @@ def simulate(cfg: SimConfig) -> FlightRecord:
                    for name in ("status", "detected", "t_detect", "isolated", "f_est_final", "t_takeoff")}
     return FlightRecord(config=cfg, t=main.t, completed=main.completed, end_reason=main.end_reason,
                         sim_time_s=main.sim_time_s, wall_time_s=time.perf_counter() - wall0,
-                        **arrays, **per_vehicle)
+                        detector_failures=main.detector_failures, **arrays, **per_vehicle)
 
 
 def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
@@ -115,7 +115,9 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
                     faults=cfg.faults if i == 0 else (), noise=cfg.noise_vector, noise_seed=cfg.noise_seed,
                     crash_speed_mps=cfg.crash_speed_mps, crash_angle_rad=cfg.crash_angle_rad,
                     world=cfg.world) for i in range(n)]
-    vehicles = [Vehicle(vcfg) for _ in range(n)]
+    plugged = [PluggedDetector(load_detector(cfg.fdi_plugin), 1, cfg.airframe, 1.0 / cfg.control_hz)
+               if cfg.fdi_plugin else None for _ in range(n)]
+    vehicles = [Vehicle(vcfg, d) for d in plugged]
     for v, p in zip(vehicles, plants):
         _settle(v, p, cfg)
         reason = v.set_mission(tuple(cfg.mission)) or v.start_mission(0) or v.arm()
@@ -147,12 +149,14 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
         if why:
             completed, reason, k_end = False, why, k + 1
             break
-    cs = [v.cstate for v in vehicles]
+    fdi = [fdi_outputs(v.cstate, 0) for v in vehicles]
     return log.record(cfg, status, completed, reason, k_end / cfg.control_hz, wall0,
-                      detected=np.array([c.fdi[0, DETECTED] > 0.5 for c in cs]),
-                      t_detect=np.array([c.fdi[0, T_DETECT] for c in cs]),
-                      isolated=np.array([c.isolated[0] for c in cs]),
-                      f_est_final=np.array([c.f_filt[0] for c in cs]), t_takeoff=t_takeoff)
+                      detected=np.array([f.detected for f in fdi]),
+                      t_detect=np.array([f.t_detect if f.detected else 0.0 for f in fdi]),
+                      isolated=np.array([f.isolated for f in fdi]),
+                      f_est_final=np.array([f.estimate for f in fdi]), t_takeoff=t_takeoff,
+                      detector_failures=() if plugged[0] is None else tuple((t, why) for t, _, why, _ in
+                                                                            plugged[0].failures))
 
 
 

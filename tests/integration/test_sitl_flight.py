@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from gcs_scripts.link.missions import helix_mission, square_mission
 from sim_bridge.plant.faults import MotorFault
 from sim_bridge.plant.world import from_flags
 from sim_bridge.runners.offline import SimConfig, simulate
+import fdi_plugins
 from sitl import sitl
 
 FAULT = "1:0.55@40"
@@ -158,6 +160,22 @@ def test_helix_on_the_rigid_body_in_turbulence_lockstep_matches_offline(tmp_path
     assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"
     err = np.linalg.norm(rec.x[:, 0, [0, 2, 4]] - rec.ref[:, 0, :3], axis=1)
     assert 0.02 < np.sqrt(np.mean(err ** 2)) < 1.0          # the wind is felt, the path still flown
+
+
+def test_a_detector_plug_in_that_raises_is_said_and_the_bundled_detector_detects_the_fault(tmp_path, monkeypatch):
+    """The autopilot flies a detector plug-in (--fdi-plugin FILE.py:CLASS) that raises at 5 s;
+    the plant alone has the fault (motor 1, 55 % at 15 s). STATUSTEXT and the autopilot's log
+    say the plug-in failed; the bundled residual detector, warm beside it, detects the fault."""
+    monkeypatch.setenv("AFTC_TEST_FAIL_AT", "5")
+    plugin = f"{Path(fdi_plugins.__file__).resolve()}:Raising"
+    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", "1:0.55@15"),
+              ap_args=("--fdi-plugin", plugin)) as s:
+        pos, status, texts, reached = fly(s, helix_mission(), 18.0)
+    said = [t for t in texts if t.startswith("FDI plug-in raising raised RuntimeError")]
+    assert len(said) == 1, texts
+    check_fault_status(status, texts, onset=15.0)
+    log = s.logs["autopilot"][1]
+    assert "Traceback" in log and "RuntimeError: the test's detector gave up" in log, log[-2000:]
 
 
 SENSORS = ("--plant", "6dof", "--sensors", "realistic", "--world-seed", "5")
