@@ -30,7 +30,15 @@ PAPER_WORLD = ("--plant", "paper")
 def estimator_compiled(timeout: float = 600.0) -> None:
     """Wait (bounded) until the session's warm-up process (conftest.py) has compiled the
     autopilot's estimator, or has ended: a process on realistic sensors then loads it."""
+    warm_up_reached("estimator", timeout)
+
+
+def warm_up_reached(stage: str, timeout: float = 600.0) -> None:
+    """Wait (bounded) until the warm-up process has compiled its `stage` (batch, estimator),
+    or has ended."""
     marker, _, pid = os.environ.get("AFTC_WARM_UP", "").rpartition(":")
+    if marker and stage != "estimator":
+        marker = f"{marker}-{stage}"
     deadline = time.monotonic() + timeout
     while marker and time.monotonic() < deadline and not Path(marker).exists():
         try:

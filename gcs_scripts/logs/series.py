@@ -113,7 +113,7 @@ def summary_from_tlog(path, sysid: int | None = None, **kw) -> dict:
 
 
 def flight_summary(f: LogFlight) -> dict:
-    from gcs_scripts.logs.metrics import summarize
+    from gcs_scripts.logs.metrics import estimate_tracking, summarize
 
     s = f.series
     first = min(f.faults, default=None)
@@ -131,6 +131,7 @@ def flight_summary(f: LogFlight) -> dict:
     if f.estimate is not None:
         armed = [t for t, _, text in f.texts if text == "Armed" and math.isfinite(t)]
         summary["estimate_error"] = _estimate_error(s, f.estimate, armed[0] if armed else -math.inf)
+        summary["tracking"].update(estimate_tracking(s.t, f.estimate.pos, s.pos_ref, onset))
     return summary
 
 

@@ -277,15 +277,19 @@ def test_three_vehicles_each_report_their_own_fault(tmp_path):
 
 
 @pytest.mark.timeout(180)
-def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path, capsys):
-    """On sensors the figures are the plant's ground truth (HIL_STATE_QUATERNION, relayed to
-    the log), as offline figures plot the truth; the telemetry's state, the autopilot's
-    estimate, is compared with it in the summary's estimate_error (the offline key)."""
-    mission = tmp_path / "short.txt"
-    write_mission(mission, short_mission(), format="wpl")
+def test_the_helix_through_a_fault_in_the_real_world_tracks_and_reports_against_the_plants_truth(tmp_path, capsys):
+    """Issue 14's tracking target, lockstep over MAVLink: the paper's helix and its fault (motor 1,
+    55 % at 40 s, at the plant alone) in the real world (6-DOF, sensors through the EKF, the
+    realistic airframe draw, moderate turbulence). The figures are the plant's ground truth
+    (HIL_STATE_QUATERNION, relayed to the log), as offline figures plot the truth; the
+    telemetry's state, the autopilot's estimate, is compared with it (estimate_error) and with
+    the reference (the control's error as the autopilot sees it: <= 0.3 m after the fault;
+    the truth's adds the estimator's GPS drift, docs/reproduction.md)."""
     out = tmp_path / "out"
-    assert main(["sitl", "--mission", str(mission), "--lockstep", "--first-instance", str(REAL_WORLD_INSTANCE),
-                 "--max-time", "60", "--out", str(out), "--plant", "6dof", "--sensors", "realistic"]) == 0
+    assert main(["sitl", "--mission", "helix", "--fault", "1:0.55@40", "--lockstep",
+                 "--first-instance", str(REAL_WORLD_INSTANCE), "--max-time", "200", "--out", str(out),
+                 "--plant", "6dof", "--sensors", "realistic", "--uncertainty", "realistic",
+                 "--turbulence", "moderate", "--world-seed", "1"]) == 0
     vdir = out / f"vehicle{ports.sysid_of(REAL_WORLD_INSTANCE)}"
     flight = read_flight(vdir / "flight.tlog")
     assert flight.sources["pos"] == flight.sources["att"] == "HIL_STATE_QUATERNION"
@@ -293,10 +297,14 @@ def test_a_realistic_world_run_reports_against_the_plants_truth(tmp_path, capsys
     assert est is not None and s.pos.shape == est.pos.shape
     d = np.linalg.norm(s.pos - est.pos, axis=1)
     assert 0.0 < np.median(d) < 1.0                       # the truth, not the estimate, and near it
-    assert s.pos[:, 2].max() == pytest.approx(1.2, abs=0.3)
-    e = json.loads((vdir / "summary.json").read_text())["estimate_error"]
-    print("SITL estimate against the plant's truth:", e)
+    summary = json.loads((vdir / "summary.json").read_text())
+    e, tracking, fe = summary["estimate_error"], summary["tracking"], summary["fault_estimate"]
+    print("SITL estimate against the plant's truth:", e, "tracking:", tracking)
     assert 0.0 < e["attitude_deg"] < 1.0 and 0.0 < e["position_horizontal_m"] < 0.5      # measured 0.38°, 0.20 m
+    assert summary["completed"] and fe["isolated_motor"] == 1 and 0.0 < fe["detection_delay_s"] < 0.5
+    assert abs(fe["final_loss"][0] - 0.55) < 0.05
+    assert tracking["rms_est_pos_err_after_fault_m"] <= 0.3
+    assert tracking["rms_pos_err_after_fault_m"] < 0.6
     assert any(text.startswith("Level calibration: accel bias") for _, _, text in flight.texts)
     # the time budget, the command's last line: its parts add up to the whole
     line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("time:")][-1]

@@ -107,13 +107,14 @@ def check_fault_status(status, texts, onset=40.0, loss=0.55):
 
 
 def test_helix_mission_lockstep_matches_offline(tmp_path):
+    """The helix to 15 s past the fault (the whole mission: aftc sitl's run, test_cmd_sitl.py)."""
     items = helix_mission()
     with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", FAULT)) as s:
-        pos, status, texts, reached = fly(s, items, 100.0)
+        pos, status, texts, reached = fly(s, items, 55.0)
     t_det = check_fault_status(status, texts)
-    assert reached == sorted(reached) and len(reached) >= len(items) - 3   # nearly all by 100 s
+    assert reached == sorted(reached) and len(reached) >= 25               # about half of it by 55 s
     rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), faults=(MotorFault.parse(FAULT),),
-                             duration_s=100.0, log_hz=500.0))
+                             duration_s=55.0, log_hz=500.0))
     assert rec.completed
     assert math.isclose(t_det, rec.t_detect[0], abs_tol=0.005)
     worst = compare(pos, rec, 1 / 500)

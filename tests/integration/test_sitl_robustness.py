@@ -696,7 +696,6 @@ def test_bad_autopilot_arguments_as_processes(tmp_path, busy_port):
 
 # ---- 5. failsafes -------------------------------------------------------------------------
 
-CLOCKS = pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 EMERGENCY, ACTIVE, STANDBY = aftc.MAV_STATE_EMERGENCY, aftc.MAV_STATE_ACTIVE, aftc.MAV_STATE_STANDBY
 CONTROL = (aftc.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | aftc.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
            | aftc.MAV_SYS_STATUS_SENSOR_YAW_POSITION | aftc.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
@@ -711,13 +710,14 @@ def kill_plant(s) -> float:
     return t_kill
 
 
-@CLOCKS
-@pytest.mark.parametrize("action", ["motors_off", "hold_command"])
+@pytest.mark.parametrize("action,lockstep", [("motors_off", True), ("hold_command", True), ("motors_off", False)],
+                         ids=["motors_off-lockstep", "hold_command-lockstep", "motors_off-realtime"])
 def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lockstep):
     """What docs/mavlink.md promises a ground station that missed the STATUSTEXT (a second
     one, on the API link, reads only what repeats): EMERGENCY in every heartbeat while the
     plant is lost, with either FS_PLANT_ACTION, and SYS_STATUS's sensors and control
-    unhealthy. Motors off disarms; its emergency ends when a plant is back (STANDBY)."""
+    unhealthy. Motors off disarms; its emergency ends when a plant is back (STANDBY). In
+    real time once (the loss is timed on the wall clock either way)."""
     armed_while_lost = action == "hold_command"
     with sitl(tmp_path, lockstep=lockstep, ap_args=("--param", f"FS_PLANT_ACTION={action}")) as s:
         api = s.ground_station("api")
@@ -768,16 +768,13 @@ def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lo
 HOLD_ALT = 5.0
 
 
-@CLOCKS
-def test_restarted_plant_is_taken_back_to_the_hold(tmp_path, lockstep):
+def test_restarted_plant_is_taken_back_to_the_hold(tmp_path):
     """A hover at 5 m, the plant killed and a new one started on the ground (its clock
     from 0 again): the autopilot takes it from there, afresh, and flies back to the point
-    it held without overshooting it by 0.5 m, the heartbeat ACTIVE again. In real time the
-    FDI is off: on a loaded machine the plant skips periods, and the states that then come
-    twice look like a thrust deficit on every motor during a climb (CRITICAL, not this test's
-    subject; tests/test_node.py flies the real-time restart on an exact schedule, FDI on)."""
-    fdi_off = () if lockstep else ("--param", "FDI_MIN_ALT=100")
-    with sitl(tmp_path, lockstep=lockstep, ap_args=fdi_off) as s:   # FS_PLANT_ACTION: hold the command
+    it held without overshooting it by 0.5 m, the heartbeat ACTIVE again. In lockstep:
+    tests/unit/firmware_py/test_node.py flies the real-time restart on an exact schedule."""
+    lockstep = True
+    with sitl(tmp_path, lockstep=lockstep) as s:   # FS_PLANT_ACTION: hold the command
         s.heartbeat()
         takeoff(s, HOLD_ALT)
         hold = modes.custom_mode_of("hold")
