@@ -23,25 +23,23 @@ _INTEGRATION = Path(__file__).parent / "integration"
 _ROOT = Path(__file__).resolve().parents[1]
 
 # The loops that take longest to compile on a fresh clone (numba): the batch simulator's loop
-# (~90 s), the batch estimator and the autopilot's one-call estimator (~40 s). The batch loop
-# is compiled in a process of its own on the machine's other core while the first tests run;
-# the unit tests that fly on it (their modules import the runners or the research tools)
-# come after the others and wait for it (bounded), so that it is compiled once, not twice at
-# the same time. On a warm cache the process only loads it and none waits. It never fails a
-# test: if the warm-up dies, a test that needs the loop compiles it for itself. The
-# estimator's own tests, among the first, compile the estimator meanwhile; the warm-up then
-# loads it.
+# (~90 s) and the autopilot's one-call estimator (~40 s, its predict and fusions with it). Both
+# are compiled in a process of their own on the machine's other core, the estimator first,
+# while the unit tests that need neither run; the unit tests on the estimator, then those on
+# the batch loop (their modules import them), come after and wait for the warm-up (bounded),
+# so that nothing is compiled twice at the same time. On a warm cache the process only loads
+# them and none waits. It never fails a test: if the warm-up dies, a test compiles for itself.
 _WARM_UP = """
 import sys
 from pathlib import Path
 import numpy as np
+from firmware_py.core.estimator import Estimator
+Estimator().step(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, (np.zeros(3), np.zeros(3), 1.0, 1.0, 0.0))
+Path(sys.argv[1]).write_text("estimator")
 from sim_bridge.runners.batch import simulate_batch
 from sim_bridge.runners.offline import SimConfig
 simulate_batch([SimConfig(trajectory="hover", duration_s=0.01)])
 Path(sys.argv[1] + "-batch").write_text("batch")
-from firmware_py.core.estimator import Estimator
-Estimator().step(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, (np.zeros(3), np.zeros(3), 1.0, 1.0, 0.0))
-Path(sys.argv[1]).write_text("estimator")
 from firmware_py.core.estimator import NGPS, NIMU, NNEW, EkfState, ekf_batch_step
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.core.state import NX
@@ -56,27 +54,32 @@ ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np
 _MARKER = Path(tempfile.gettempdir()) / f"aftc-warm-up-{os.getpid()}"
 _MARKERS = (_MARKER, Path(f"{_MARKER}-batch"))
 _UNIT = Path(__file__).parent / "unit"
-_FLIES_BATCH = ("sim_bridge.runners", "gcs_scripts.research")
+# what a unit module imports that puts it after the others: (stage it waits for, its imports)
+_STAGES = (("batch", ("from sim_bridge.runners", "from gcs_scripts.research")),
+           ("estimator", ("from firmware_py.core.estimator import", "from firmware_py.estimation import")))
 
 
-def _flies_on_the_batch_loop(path: Path, seen: dict) -> bool:
+def _stage_of(path: Path, seen: dict) -> str | None:
     if path not in seen:
         text = path.read_text(encoding="utf-8")
-        seen[path] = any(f"from {m}" in text or f"import {m}" in text for m in _FLIES_BATCH)
+        seen[path] = next((stage for stage, imports in _STAGES if any(i in text for i in imports)), None)
     return seen[path]
 
 
 def pytest_collection_modifyitems(config, items):
     seen: dict = {}
+    order = {}
     for item in items:
         path = Path(item.fspath)
         if _INTEGRATION in path.parents:
             item.add_marker(pytest.mark.slow)
-        elif _UNIT in path.parents and _flies_on_the_batch_loop(path, seen):
-            item.add_marker(pytest.mark.batch_loop)
-    # the unit tests on the batch loop after the other unit tests, integration last (a stable sort)
-    items.sort(key=lambda it: 2 if it.get_closest_marker("slow") is not None
-               else int(it.get_closest_marker("batch_loop") is not None))
+            order[item] = 3
+        elif _UNIT in path.parents and (stage := _stage_of(path, seen)):
+            item.add_marker(pytest.mark.warm_up(stage))
+            order[item] = 2 if stage == "batch" else 1
+        else:
+            order[item] = 0
+    items.sort(key=order.__getitem__)        # stable: within a group, as collected
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -95,11 +98,11 @@ def _compile_the_slowest_kernels_on_the_other_core():
 
 
 @pytest.fixture(autouse=True)
-def _batch_loop_compiled(request):
-    """A unit test on the batch loop waits for the warm-up to have compiled it (sitl.py)."""
-    if request.node.get_closest_marker("batch_loop") is not None:
+def _warm_up_stage_reached(request):
+    """A unit test on the estimator or the batch loop waits for the warm-up to have compiled it."""
+    if (marker := request.node.get_closest_marker("warm_up")) is not None:
         from sitl import warm_up_reached
-        warm_up_reached("batch")
+        warm_up_reached(marker.args[0])
 
 
 @pytest.fixture(scope="session")

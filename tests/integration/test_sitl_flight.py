@@ -127,11 +127,11 @@ def test_square_mission_in_steps_lockstep_matches_offline(tmp_path):
     items = square_mission()
     params = (("MIS_STEPS", 1),)
     with sitl(tmp_path, sim_args=("--fault", FAULT), ap_args=("--param", "MIS_STEPS=1")) as s:
-        pos, status, texts, reached = fly(s, items, 100.0)
+        pos, status, texts, reached = fly(s, items, 62.0)        # three corners, the fault between
     check_fault_status(status, texts)
     assert reached[:4] == [0, 1, 2, 3]
     rec = simulate(SimConfig(mission=items, params=params, faults=(MotorFault.parse(FAULT),),
-                             duration_s=100.0, log_hz=500.0))
+                             duration_s=62.0, log_hz=500.0))
     assert rec.completed
     worst = compare(pos, rec, 1 / 500)
     assert worst < 0.01, f"lockstep and offline trajectories differ by {worst:.4f} m"

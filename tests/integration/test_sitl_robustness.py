@@ -504,7 +504,7 @@ def _sources(conn, window_s: float) -> tuple[set[int], set[int], int]:
 
 
 def test_two_instances_fly_at_once_without_crosstalk(tmp_path):
-    fault_at = 8.0
+    fault_at = 5.0
     with sitl(tmp_path, instance=0) as a, \
             sitl(tmp_path, instance=1, sim_args=("--fault", f"2:0.4@{fault_at:g}")) as b:
         assert (a.sysid, b.sysid) == (1, 2)
@@ -521,13 +521,13 @@ def test_two_instances_fly_at_once_without_crosstalk(tmp_path):
         assert det is not None
         assert det.isolated_mask == 0b0010 and fault_at <= det.detection_time < fault_at + 2.0
         later = b.recv("AFTC_FAULT_STATUS", timeout=20.0,
-                       cond=lambda m: m.time_usec * 1e-6 > det.detection_time + 3.0)
+                       cond=lambda m: m.time_usec * 1e-6 > det.detection_time + 2.0)
         assert later is not None and later.detected and later.isolated_mask == 0b0010
         assert 0.3 < later.loss_estimate[1] < 0.5 and max(later.loss_estimate[j] for j in (0, 2, 3)) < 0.1
         truth = b.recv("AFTC_PLANT_TRUTH", timeout=10.0, cond=lambda m: m.time_usec > det.time_usec)
         assert truth is not None and truth.effectiveness[1] == pytest.approx(0.6, abs=1e-6)
         t_b = det.time_usec * 1e-6
-        assert a.wait_sim_time(t_b + 5.0, timeout=40.0) is not None
+        assert a.wait_sim_time(t_b + 3.0, timeout=40.0) is not None
         drain(a)
         for _ in range(10):
             st = a.recv("AFTC_FAULT_STATUS", timeout=5.0)
