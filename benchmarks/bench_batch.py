@@ -39,7 +39,7 @@ def _configs(n: int, duration: float, log_hz: float, sensed: bool = False):
                       faults=(MotorFault(1 + i % 4, 0.1 + 0.5 * (i % 6) / 5, 1.0),)) for i in range(n)]
 
 
-def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dict:
+def one(n: int, log_hz: float, threads: int | None, sensed: bool = False, duration: float | None = None) -> dict:
     """Measure size n in this process (the child's side)."""
     from firmware_py.core.jit import set_threads, threads as jit_threads
     from sim_bridge.runners.batch import simulate_batch
@@ -47,7 +47,7 @@ def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dic
         set_threads(threads)
     simulate_batch(_configs(2, 0.1, log_hz, sensed))             # load the compiled kernels
     base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    duration = min(100.0, max(20.0 if sensed else 1.0, round(PERIODS / n / 500.0, 1)))
+    duration = duration or min(100.0, max(20.0 if sensed else 1.0, round(PERIODS / n / 500.0, 1)))
     cfgs = _configs(n, duration, log_hz, sensed)
     steps = n * int(round(duration * 500))
     best = float("inf")
@@ -70,8 +70,11 @@ def one(n: int, log_hz: float, threads: int | None, sensed: bool = False) -> dic
             "settling_steps_per_vehicle": settle_steps / n}
 
 
-def measure(n: int, log_hz: float, threads: int | None = None, sensed: bool = False) -> dict:
+def measure(n: int, log_hz: float, threads: int | None = None, sensed: bool = False,
+            duration: float | None = None) -> dict:
     cmd = [sys.executable, __file__, "--child", str(n), "--log-hz", str(log_hz)]
+    if duration:
+        cmd += ["--duration", str(duration)]
     if threads:
         cmd += ["--threads", str(threads)]
     if sensed:
@@ -109,12 +112,15 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--sensed", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--sensed-only", action="store_true", help="only the default world's N = 1000 figure")
+    ap.add_argument("--duration", type=float, metavar="S",
+                    help="flight time (default: 20 s on sensors, as many periods as the sizes need in the paper's world); "
+                         "100 is aftc fdi-bench's")
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(one(args.child, args.log_hz, args.threads, args.sensed)))
+        print(json.dumps(one(args.child, args.log_hz, args.threads, args.sensed, args.duration)))
         return 0
     if args.sensed_only:
-        _sensed_row()
+        _sensed_row(args.duration)
         return 0
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -138,9 +144,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def _sensed_row() -> None:
-    r = measure(1000, LOG_HZ[0], sensed=True)
-    print(f"N =   1000, log {LOG_HZ[0]:5.0f} Hz, 6-DOF + sensors + EKF, {r['threads']} threads: "
+def _sensed_row(duration: float | None = None) -> None:
+    r = measure(1000, LOG_HZ[0], sensed=True, duration=duration)
+    print(f"N =   1000, log {LOG_HZ[0]:5.0f} Hz, 6-DOF + sensors + EKF + residual FDI, {r['threads']} threads: "
           f"{r['vehicle_steps_per_s'] / 1e6:6.3f} M flight vehicle-steps/s over the whole wall time "
           f"({r['us_per_vehicle_step']:.2f} us each; {r['duration_s']:g} s flights after "
           f"{r['settling_steps_per_vehicle'] / 500:.2f} s of settling on average, cpu/wall {r['cpu_per_wall']:.2f}), "

@@ -33,7 +33,7 @@ from firmware_py.airframe import B, D, G, IX, IY, IZ, L, M
 from firmware_py.core.config import (FDI_BTAU, FDI_CH, FDI_CK, FDI_DELAY, FDI_METHOD, FDI_MINALT, FDI_MTAU,
                                      FDI_EXC, FDI_PERSIST, FDI_RTAU, FDI_TAU, FDI_THR, FMAX)
 from firmware_py.core.jit import kernel
-from firmware_py.core.quad_model import attitude_trig, derivative
+from firmware_py.core.quad_model import angular_acceleration, attitude_trig
 from firmware_py.core.state import X_P, X_Q, X_R, X_VX, X_VY, X_VZ, X_Z
 
 # Columns of the FDI state (`fdi_update`'s state, CoreState.fdi): detected (0 or 1), the time
@@ -118,7 +118,7 @@ def loss_of_deficit(du1, du2, du3, du4, w, af, out):
 
 
 @kernel
-def loss_by_residual(x, acc, w_cmd, isolated, det, cp, af, dt, ones, a, out):
+def loss_by_residual(x, acc, w_cmd, isolated, det, cp, af, dt, ones, out):
     """The residual detector's period: each motor's loss relative to the other three (out,
     NaN where unobservable or before the first sample), from the measured state x, the
     specific force acc (world, m/s^2, gravity out; NaN: from the velocity's change, as on the
@@ -138,12 +138,12 @@ def loss_by_residual(x, acc, w_cmd, isolated, det, cp, af, dt, ones, a, out):
     for i in range(4):
         det[R_W + i] = w_cmd[i] if first else w_cmd[i] + (det[R_W + i] - w_cmd[i]) * lag
     w = det[R_W:R_W + 4]
-    derivative(x, w, ones, af, a)
+    a_p, a_q, a_r = angular_acceleration(x, w, ones, af)
     thrust_acc = af[B] * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3]) / af[M]
     k = 1.0 if first else dt / (cp[FDI_RTAU] + dt)
     # the angular acceleration of the filtered rates is the filtered angular acceleration
     r0, r1, r2 = det[R_F2 + F_RATE], det[R_F2 + F_RATE + 1], det[R_F2 + F_RATE + 2]
-    u = (x[X_P], x[X_Q], x[X_R], fn, thrust_acc, a[X_P], a[X_Q], a[X_R])
+    u = (x[X_P], x[X_Q], x[X_R], fn, thrust_acc, a_p, a_q, a_r)
     for j in range(NF):
         det[R_F1 + j] += k * (u[j] - det[R_F1 + j])
         det[R_F2 + j] += k * (det[R_F1 + j] - det[R_F2 + j])

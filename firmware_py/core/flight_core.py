@@ -104,7 +104,7 @@ def scratch():
 
 
 @kernel
-def detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, a0, f_raw, f_app):
+def detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, f_raw, f_app):
     """The bundled detector's period for vehicle i (cp[FDI_METHOD]): the loss estimate, detection
     and isolation in cs, the loss the reconfiguration may use in f_app. Its inputs: the measured
     state x, the specific force acc, the observer's injection inj and the command the rotors
@@ -114,7 +114,7 @@ def detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, a0, f_raw, f_app):
     det = cs[CS_DET]
     method = cp[FDI_METHOD]
     if method == RESIDUAL:
-        loss_by_residual(x, acc, w_prev[i], isolated[i], det[i], cp, af, dt, ones, a0, f_raw)
+        loss_by_residual(x, acc, w_prev[i], isolated[i], det[i], cp, af, dt, ones, f_raw)
     elif method == 1.0:
         loss_by_polynomial(inj, poly, f_raw)
     else:
@@ -151,7 +151,7 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         started[i] = True
     injection(e[i], cp, inj)
     # 2. FDI: the bundled detector always runs (a plug-in that fails falls back on it, warm)
-    detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, a0, f_raw, f_app)
+    detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, f_raw, f_app)
     plugged = det[i, R_EXT] > 0.0
     if plugged:
         for j in range(4):
@@ -204,9 +204,9 @@ def _core_step(X, ACC, REF, t, dt, CP, af, poly, cs, W_out, diag):
 
 @vehicle_loop
 def _detect_step(X, ACC, INJ, t, dt, CP, af, poly, cs):
-    ones, a0, f_raw, f_app = np.ones(4), np.empty(NX), np.empty(4), np.empty(4)
+    ones, f_raw, f_app = np.ones(4), np.empty(4), np.empty(4)
     for i in range(X.shape[0]):
-        detect(i, X[i], ACC[i], INJ[i], t, dt, CP[i], af, poly, cs, ones, a0, f_raw, f_app)
+        detect(i, X[i], ACC[i], INJ[i], t, dt, CP[i], af, poly, cs, ones, f_raw, f_app)
 
 
 class FlightCore:

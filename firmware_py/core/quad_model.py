@@ -30,6 +30,23 @@ def attitude_trig(x):
 
 
 @kernel
+def angular_acceleration(x, w, eff, af):
+    """The rotational half of `derivative` (eq 2): (p', q', r') of state x at rotor speeds w,
+    without the translational half's trigonometry (the residual detector's model, fdi.py)."""
+    q1 = eff[0] * w[0] * w[0]
+    q2 = eff[1] * w[1] * w[1]
+    q3 = eff[2] * w[2] * w[2]
+    q4 = eff[3] * w[3] * w[3]
+    gam = w[0] - w[1] + w[2] - w[3]                          # eq (7), notes item 1
+    p = x[X_P]
+    q = x[X_Q]
+    r = x[X_R]
+    return (af[GX] * q * r + af[IRX] * q * gam - af[KFAX_I] * p * abs(p) + af[LBX] * (q4 - q2),
+            af[GY] * p * r - af[IRY] * p * gam - af[KFAY_I] * q * abs(q) + af[LBY] * (q1 - q3),
+            af[GZ] * p * q - af[KFAZ_I] * r * abs(r) + af[DZ] * (-q1 + q2 - q3 + q4))
+
+
+@kernel
 def derivative(x, w, eff, af, out):
     """Xdot of one vehicle. w: rotor speeds (4,) rad/s, eff: 1 - loss per rotor (4,)."""
     # Effective Omega^2 per rotor: thrust T_i = b e_i w_i^2 (eq 8's terms), so that
@@ -39,23 +56,17 @@ def derivative(x, w, eff, af, out):
     q3 = eff[2] * w[2] * w[2]
     q4 = eff[3] * w[3] * w[3]
     a = (q1 + q2 + q3 + q4) * af[BM]                         # U1 / m
-    gam = w[0] - w[1] + w[2] - w[3]                          # eq (7), notes item 1
     sph, cph, sth, cth, sps, cps = attitude_trig(x)
-    p = x[X_P]
-    q = x[X_Q]
-    r = x[X_R]
     out[X_X] = x[X_VX]
     out[X_VX] = a * (sps * sph + cps * sth * cph) - af[KFTX_M] * x[X_VX]
     out[X_Y] = x[X_VY]
     out[X_VY] = a * (-cps * sph + sps * sth * cph) - af[KFTY_M] * x[X_VY]
     out[X_Z] = x[X_VZ]
     out[X_VZ] = a * cth * cph - af[KFTZ_M] * x[X_VZ] - af[G]
-    out[X_PHI] = p
-    out[X_P] = af[GX] * q * r + af[IRX] * q * gam - af[KFAX_I] * p * abs(p) + af[LBX] * (q4 - q2)
-    out[X_THETA] = q
-    out[X_Q] = af[GY] * p * r - af[IRY] * p * gam - af[KFAY_I] * q * abs(q) + af[LBY] * (q1 - q3)
-    out[X_PSI] = r
-    out[X_R] = af[GZ] * p * q - af[KFAZ_I] * r * abs(r) + af[DZ] * (-q1 + q2 - q3 + q4)
+    out[X_PHI] = x[X_P]
+    out[X_THETA] = x[X_Q]
+    out[X_PSI] = x[X_R]
+    out[X_P], out[X_Q], out[X_R] = angular_acceleration(x, w, eff, af)
 
 
 def derivative_of(x, w, eff, af) -> np.ndarray:

@@ -85,6 +85,6 @@ def test_a_rotor_near_zero_gives_no_estimate():
     x = np.zeros(12)
     w = np.array([0.0, 300.0, 300.0, 300.0])
     for _ in range(3):
-        loss_by_residual(x, np.array([0.0, 0.0, 9.8]), w, np.zeros(4, bool), det, cp, af, 0.002, np.ones(4), np.zeros(12), out)
+        loss_by_residual(x, np.array([0.0, 0.0, 9.8]), w, np.zeros(4, bool), det, cp, af, 0.002, np.ones(4), out)
     assert det[R_READY] == 1.0
     assert np.all(np.isnan(out))
