@@ -20,7 +20,7 @@ demo: $(STAMP)
 	@echo "Report: $(OUT)/demo/report.md (the paper's helix flown over MAVLink; figures beside it)"
 
 reproduce: $(STAMP)
-	$(BIN)/aftc reproduce --out docs --sweep
+	$(BIN)/aftc reproduce --out docs
 
 test: $(STAMP)  ## everything: tests/unit and tests/integration
 	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
