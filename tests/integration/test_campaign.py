@@ -22,7 +22,7 @@ from sim_bridge.runners.offline import simulate
 
 # 24 short flights: the fault at 3 s, once the vehicle is up and the detector armed.
 SMALL = Grid(motors=(1, 3), losses=(0.0, 0.5, 0.95), onsets=(3.0,), trajectories=("helix", "square"),
-             reconfigs=("none", "scaling"), duration_s=8.0)
+             reconfigs=("none", "scaling"), duration_s=5.0)
 
 
 def _by_point(lines):
@@ -146,7 +146,7 @@ def test_a_killed_campaign_resumes_from_its_file(tmp_path, uninterrupted):
     """SIGKILL of the whole CLI (parent and workers) mid-campaign, then the same command again."""
     _, whole = uninterrupted
     args = [sys.executable, "-m", "gcs_scripts.cli.main", "campaign", "--motors", "1,3", "--losses", "0,0.5,0.95",
-            "--onsets", "3", "--trajectories", "helix,square", "--reconfig", "none,scaling", "--duration", "8",
+            "--onsets", "3", "--trajectories", "helix,square", "--reconfig", "none,scaling", "--duration", "5",
             "--per-task", "1", "--workers", "1", "--plant", "paper", "--out", str(tmp_path)]
     path = tmp_path / campaign.RESULTS
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)

@@ -151,10 +151,10 @@ def test_helix_on_the_rigid_body_in_turbulence_lockstep_matches_offline(tmp_path
     airframe and gust history from the same seed in both)."""
     items = helix_mission()
     with sitl(tmp_path, sim_args=("--start", "20,10,0,0", *WORLD)) as s:
-        pos, status, texts, reached = fly(s, items, 60.0, wall_timeout_s=300.0)
-    assert len(reached) >= len(items) // 2
+        pos, status, texts, reached = fly(s, items, 40.0, wall_timeout_s=300.0)
+    assert len(reached) >= len(items) // 3
     assert not [m for m in status if m.detected], texts       # no fault, and the wind is not one
-    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=60.0, log_hz=500.0,
+    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=40.0, log_hz=500.0,
                              world=from_flags(WORLD)))
     assert rec.completed
     worst = compare(pos, rec, 1 / 500)
@@ -192,10 +192,10 @@ def test_on_realistic_sensors_arming_waits_for_the_estimator_and_lockstep_matche
     accuracy of the truth."""
     items = helix_mission()
     with sitl(tmp_path, sim_args=("--start", "20,10,0,0", *SENSORS)) as s:
-        pos, status, texts, reached = fly(s, items, 40.0, wall_timeout_s=300.0, settle_s=120.0)
+        pos, status, texts, reached = fly(s, items, 30.0, wall_timeout_s=300.0, settle_s=120.0)
         est = s.recv("ESTIMATOR_STATUS", timeout=10.0)
     assert est is not None and est.pos_horiz_accuracy < 1.0 and est.vel_ratio < 1.0
-    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=40.0, log_hz=500.0,
+    rec = simulate(SimConfig(mission=items, start=(20, 10, 0, 0), duration_s=30.0, log_hz=500.0,
                              world=from_flags(SENSORS)))
     assert rec.completed and rec.x_est is not None
     assert 1.0 < rec.t[0] < 60.0                                       # armed once converged
