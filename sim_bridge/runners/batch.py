@@ -53,7 +53,7 @@ from sim_bridge.runners.flight import (CHECK_EVERY, FAIL_NOT_SETTLED, SETTLE_MAX
 SHARED = ("airframe", "duration_s", "control_hz", "physics_substeps", "log_hz", "crash_speed_mps",
           "crash_angle_rad", "diverge_pos_m", "diverge_angle_rad", "fdi_plugin")
 CHUNK_S = 2.0              # simulated time per call of the compiled loop (progress, noise draws)
-SENSED_CHUNK_S = 0.5       # with sensors: their normals for a chunk are ~13 per period per vehicle
+SENSED_CHUNK_S = 2.0       # with sensors: their normals for a chunk are ~13 per period per vehicle (0.1 MB each)
 
 
 class _WorldArrays:
