@@ -464,8 +464,14 @@ class Shell:
         return "aftc-autopilot: " + ", ".join(parts)
 
 
+class _Terminated(BaseException):
+    """SIGTERM before the event loop's handler is in place. Not a KeyboardInterrupt: CPython
+    remembers one that crossed code a C extension ran through PyRun_* (numba's loading) even
+    when Python caught it, and then exits by SIGINT (status -2) after main has returned 0."""
+
+
 def _interrupt(signum, frame):
-    raise KeyboardInterrupt      # SIGTERM before the event loop's handler is in place
+    raise _Terminated
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -479,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"aftc-autopilot: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _Terminated):
         pass
     print(shell.summary() if shell is not None else "aftc-autopilot: stopped before starting",
           file=sys.stderr)
