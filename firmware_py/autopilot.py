@@ -465,9 +465,10 @@ class Shell:
 
 
 class _Terminated(BaseException):
-    """SIGTERM before the event loop's handler is in place. Not a KeyboardInterrupt: CPython
-    remembers one that crossed code a C extension ran through PyRun_* (numba's loading) even
-    when Python caught it, and then exits by SIGINT (status -2) after main has returned 0."""
+    """SIGTERM before the event loop's handler is in place. Not a KeyboardInterrupt: CPython's
+    flag for an unhandled one (_Py_UnhandledKeyboardInterrupt) is set by any code object run
+    through PyRun_* that it crosses, even when Python then catches it, and the process exits
+    by SIGINT (status -2) after main has returned 0: seen under load, SIGTERM 1.0-1.6 s in."""
 
 
 def _interrupt(signum, frame):
