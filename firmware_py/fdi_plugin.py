@@ -201,7 +201,7 @@ class PluggedDetector:
         self.budget_s = BUDGET_S if budget_s is None else budget_s
         self.active = np.ones(n, dtype=bool)
         self.failures: list[tuple[float, int | None, str, str]] = []   # (t, vehicle or None: all, why, traceback)
-        self._new: list[tuple[float, int | None, str, str]] = []
+        self._reported = 0                # failures said by new_failures so far
         self._worker = _Worker()
         self._detected = np.zeros(n, dtype=bool)
         self._w_last = np.zeros((n, 4))   # the core's last command: what the rotors follow next
@@ -228,12 +228,15 @@ class PluggedDetector:
         for j in rows:
             self.active[j] = False
         self.failures.append((t, i, why, tb))
-        self._new.append((t, i, why, tb))
 
     def new_failures(self) -> list[tuple[float, int | None, str, str]]:
         """The failures since the last call (to report once)."""
-        out, self._new = self._new, []
+        out, self._reported = self.failures[self._reported:], len(self.failures)
         return out
+
+    def failures_of(self, i: int) -> tuple[tuple[float, str], ...]:
+        """(t, why) of each failure that took out vehicle i (a record's detector_failures)."""
+        return tuple((t, why) for t, j, why, _ in self.failures if j is None or j == i)
 
     def after_period(self, cs: CoreState, t: float, diag: np.ndarray, flying: np.ndarray | None = None) -> None:
         """Period t flown (cs holds its measured state, specific force and commands, diag its

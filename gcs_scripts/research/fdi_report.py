@@ -41,7 +41,8 @@ def fa_upper_95(count: int, hours: float) -> float | None:
 
 def threshold_of(detector: str, fdi: dict) -> float | None:
     """The threshold a detector's test statistic (D_STAT) is held against (a plug-in's: unknown)."""
-    if ":" in detector:
+    from gcs_scripts.research.fdi_bench import is_plugin
+    if is_plugin(detector):
         return None
     return fdi["fdi_cusum_h"] if detector == "residual" else fdi["fdi_persistence_s"]
 

@@ -416,12 +416,11 @@ def simulate_batch(cfgs: Sequence[SimConfig],
             plugged.after_period(cs, k0 * dt, diag, alive)
         if progress and (not plugged or k1 % chunk == 0 or k1 == steps):
             progress(k1 * dt, int(alive.sum()))
-    return _records(cfgs, log, outcome, status, cs, sensing, every, dt, time.perf_counter() - wall0,
-                    plugged.failures if plugged else ())
+    return _records(cfgs, log, outcome, status, cs, sensing, every, dt, time.perf_counter() - wall0, plugged)
 
 
 def _records(cfgs, log, outcome, status, cs, sensing: _Sensing, every: int, dt: float, wall: float,
-             failures=()):
+             plugged: PluggedDetector | None = None):
     """Each member's FlightRecord: views of the batch's log up to the samples it flew; its FDI's
     outputs (a plug-in's while it flew, fdi_outputs) and its plug-in's failures."""
     alive, k_end, why = outcome
@@ -440,5 +439,5 @@ def _records(cfgs, log, outcome, status, cs, sensing: _Sensing, every: int, dt: 
             detected=np.array([fdi.detected]), t_detect=np.array([fdi.t_detect if fdi.detected else 0.0]),
             isolated=fdi.isolated[None], f_est_final=fdi.estimate[None],
             x_est=log[6][i, :n_i, None] if sensing.on else None, t_takeoff=sensing.t0[i:i + 1] / 1e6,
-            detector_failures=tuple((t, why) for t, j, why, _ in failures if j is None or j == i)))
+            detector_failures=plugged.failures_of(i) if plugged else ()))
     return records

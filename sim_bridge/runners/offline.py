@@ -155,8 +155,7 @@ def _simulate_vehicle(cfg: SimConfig) -> FlightRecord:
                       t_detect=np.array([f.t_detect if f.detected else 0.0 for f in fdi]),
                       isolated=np.array([f.isolated for f in fdi]),
                       f_est_final=np.array([f.estimate for f in fdi]), t_takeoff=t_takeoff,
-                      detector_failures=() if plugged[0] is None else tuple((t, why) for t, _, why, _ in
-                                                                            plugged[0].failures))
+                      detector_failures=plugged[0].failures_of(0) if plugged[0] else ())
 
 
 
