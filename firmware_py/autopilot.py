@@ -468,10 +468,17 @@ class _Terminated(BaseException):
     """SIGTERM before the event loop's handler is in place. Not a KeyboardInterrupt: CPython's
     flag for an unhandled one (_Py_UnhandledKeyboardInterrupt) is set by any code object run
     through PyRun_* that it crosses, even when Python then catches it, and the process exits
-    by SIGINT (status -2) after main has returned 0: seen under load, SIGTERM 1.0-1.6 s in."""
+    by SIGINT (status -2) after main has returned 0: seen under load, SIGTERM 1.0-1.6 s in.
+    Raised inside a C extension's module initialisation it comes back as another exception
+    (numba's: "ImportError: initialization failed"), so the handler also leaves a flag."""
+
+
+_terminated = False
 
 
 def _interrupt(signum, frame):
+    global _terminated
+    _terminated = True
     raise _Terminated
 
 
@@ -488,6 +495,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, _Terminated):
         pass
+    except BaseException:
+        if not _terminated:     # not what a SIGTERM turned into: a real failure
+            raise
     print(shell.summary() if shell is not None else "aftc-autopilot: stopped before starting",
           file=sys.stderr)
     return 0
