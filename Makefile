@@ -4,6 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
+PYTEST_ARGS ?= -n 2   # two workers (CI has 2 cores); wall_clock tests run alone (tests/conftest.py)
 
 .PHONY: setup demo test test-fast bench reproduce clean clean-cache
 
@@ -23,10 +24,10 @@ reproduce: $(STAMP)
 	$(BIN)/aftc reproduce --out docs
 
 test: $(STAMP)  ## everything: tests/unit and tests/integration
-	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 test-fast: $(STAMP)  ## tests/unit only: no process, no socket (under a minute)
-	$(BIN)/python -m pytest -q tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS) tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a quiet machine)
 	$(BIN)/python benchmarks/bench_offline.py

@@ -464,11 +464,14 @@ class Shell:
         return "aftc-autopilot: " + ", ".join(parts)
 
 
-class _Terminated(BaseException):
+class _Terminated(SystemExit):
     """SIGTERM before the event loop's handler is in place. Not a KeyboardInterrupt: CPython's
     flag for an unhandled one (_Py_UnhandledKeyboardInterrupt) is set by any code object run
     through PyRun_* that it crosses, even when Python then catches it, and the process exits
     by SIGINT (status -2) after main has returned 0: seen under load, SIGTERM 1.0-1.6 s in.
+    A SystemExit, because asyncio re-raises only those two from a callback or a task step:
+    any other exception raised in a callback (a datagram endpoint's connection_made) is
+    logged and swallowed, and the process served on with its SIGTERM lost (seen: hung).
     Raised inside a C extension's module initialisation it comes back as another exception
     (numba's: "ImportError: initialization failed"), so the handler also leaves a flag."""
 

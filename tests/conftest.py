@@ -8,6 +8,7 @@
 Helper modules (sitl.py, mavlink_link.py, ...) sit beside this file, which puts their
 folder on sys.path for every test.
 """
+import fcntl
 import os
 import subprocess
 import sys
@@ -53,6 +54,7 @@ ekf_batch_step(tuple(EkfState.new(1)), EstimatorConfig().vector()[None], 0.0, np
 # AFTC_WARM_UP = "marker:pid").
 _MARKER = Path(tempfile.gettempdir()) / f"aftc-warm-up-{os.getpid()}"
 _MARKERS = (_MARKER, Path(f"{_MARKER}-batch"))
+_LOCKS = Path(f"{_MARKER}-locks")       # and -locks.rw: pytest_runtest_protocol
 _UNIT = Path(__file__).parent / "unit"
 # what a unit module imports that puts it after the others: (stage it waits for, its imports)
 _STAGES = (("batch", ("from sim_bridge.runners", "from gcs_scripts.research")),
@@ -82,19 +84,70 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=order.__getitem__)        # stable: within a group, as collected
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _compile_the_slowest_kernels_on_the_other_core():
+def _worker(config) -> bool:
+    """A pytest-xdist worker (the controller, or a serial run, owns the session's processes)."""
+    return hasattr(config, "workerinput")
+
+
+def _parallel(config) -> bool:
+    return bool(getattr(config.option, "numprocesses", None)) and not getattr(config.option, "dist", "") == "no"
+
+
+def pytest_configure(config):
+    """The warm-up is started once per session, before any xdist worker (which inherits
+    AFTC_WARM_UP from the environment). With workers, every vehicle process the tests start
+    waits for its partner in epoll (AFTC_HIL_POLL_US=0): two lockstep pairs polling their
+    sockets on two cores took the cores their partners needed (the same three integration
+    files: 171 s polling, 100 s not)."""
+    if _worker(config) or config.option.collectonly:
+        return
+    if _parallel(config):
+        os.environ.setdefault("AFTC_HIL_POLL_US", "0")
     for m in _MARKERS:
         m.unlink(missing_ok=True)
-    proc = subprocess.Popen([sys.executable, "-c", _WARM_UP, str(_MARKER)], cwd=_ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.environ["AFTC_WARM_UP"] = f"{_MARKER}:{proc.pid}"
-    yield
-    for m in _MARKERS:
+    _LOCKS.write_bytes(b"")
+    config._aftc_warm_up = subprocess.Popen([sys.executable, "-c", _WARM_UP, str(_MARKER)], cwd=_ROOT,
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.environ["AFTC_WARM_UP"] = f"{_MARKER}:{config._aftc_warm_up.pid}"
+    os.environ["AFTC_TEST_LOCKS"] = str(_LOCKS)
+
+
+def pytest_unconfigure(config):
+    proc = getattr(config, "_aftc_warm_up", None)
+    if proc is None:
+        return
+    for m in (*_MARKERS, _LOCKS, Path(f"{_LOCKS}.rw")):
         m.unlink(missing_ok=True)
     if proc.poll() is None:
         proc.kill()
     proc.wait(timeout=30)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """A test marked wall_clock (it measures real-time behaviour: deadlines met, a link's
+    timeout in seconds) runs while no other test does; the others share. A readers-writer
+    lock on a file (flock) around the whole protocol (the module fixtures' flights set up
+    and torn down in it too), with a turnstile so that a waiting wall-clock test is not
+    starved by the other worker's next tests. Serial runs take it uncontended."""
+    path = os.environ.get("AFTC_TEST_LOCKS")
+    if not path or not Path(path).exists():
+        yield
+        return
+    alone = item.get_closest_marker("wall_clock") is not None
+    with open(path, "rb") as turnstile, open(path + ".rw", "ab") as rw:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(rw, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        finally:
+            if not alone:
+                fcntl.flock(turnstile, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(rw, fcntl.LOCK_UN)
+            if alone:
+                fcntl.flock(turnstile, fcntl.LOCK_UN)
 
 
 @pytest.fixture(autouse=True)

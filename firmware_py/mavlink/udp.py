@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import socket
 import time
 from collections.abc import Callable
 
 SPIN_S = 1e-3
+# --hil-poll-us's default where the environment sets none: a test suite that runs several
+# vehicles at once sets it to 0 for every process it starts (tests/conftest.py).
+POLL_ENV = "AFTC_HIL_POLL_US"
 MAX_BURST = 40
 RECV_SIZE = 65535
 
@@ -66,6 +70,9 @@ def _poll_us(text: str) -> float:
 
 def add_hil_options(p: argparse.ArgumentParser) -> None:
     """The HIL-link option both process shells take (--hil-poll-us)."""
-    p.add_argument("--hil-poll-us", type=_poll_us, default=SPIN_S * 1e6, metavar="US",
+    default = os.environ.get(POLL_ENV)
+    p.add_argument("--hil-poll-us", type=_poll_us, metavar="US",
+                   default=SPIN_S * 1e6 if default is None else default,
                    help="lockstep: poll the HIL socket this long after sending (0: never; "
-                        "use 0 when more SITL processes run than there are cores)")
+                        "use 0 when more SITL processes run than there are cores; default "
+                        f"{SPIN_S * 1e6:g}, or ${POLL_ENV})")

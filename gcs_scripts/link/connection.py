@@ -6,6 +6,8 @@ there before a connection is made: MAVLink 2, common + development + aftc.
 """
 from __future__ import annotations
 
+import socket
+
 from pymavlink import mavutil
 
 from firmware_py.errors import UserError
@@ -66,6 +68,22 @@ def connect_to_vehicle(address: str, key: str | None, sysid: int, wait_s: float,
     return kept
 
 
+RECEIVE_BUFFER_BYTES = 4 << 20
+
+
+def _deep_receive_buffer(conn) -> None:
+    """A lockstep vehicle sends its telemetry many times faster than real time: a script
+    busy elsewhere for a second (starting another command, a loaded machine) would find the
+    default ~200 KB UDP buffer full and lose what came meanwhile, a STATUSTEXT among it.
+    4 MB, or what the system allows (net.core.rmem_max)."""
+    sock = getattr(conn, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        except OSError:
+            pass
+
+
 def connect(address: str, *, source_system: int = GCS_SYSID, source_component: int = GCS_COMPID,
             key: str | None = None):
     """mavutil connection to `address` (e.g. 'udpin:127.0.0.1:14550'), signing if a key is given.
@@ -75,6 +93,7 @@ def connect(address: str, *, source_system: int = GCS_SYSID, source_component: i
     use_dialect()
     conn = mavutil.mavlink_connection(address, source_system=source_system,
                                       source_component=source_component, autoreconnect=False)
+    _deep_receive_buffer(conn)
     enforce_signing_rules(conn.mav)
     if key is not None:
         conn.setup_signing(signing_key(key), sign_outgoing=True)   # timestamp: now, per the spec

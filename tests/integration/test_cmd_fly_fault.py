@@ -340,7 +340,7 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
         m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
         assert m is not None
-        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 3.0
+        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 8.0      # the CLI starts meanwhile (seconds on a loaded machine)
         r = run_aftc("fault", "payload", "--mass", "1", "--offset", "0.1,0.05,-0.1", "--at", t_pick,
                      "--connect", api_out(s))
         assert r.returncode == 0, r.stderr

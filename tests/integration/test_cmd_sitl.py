@@ -478,6 +478,7 @@ def _may_set_fifo() -> bool:
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.wall_clock
 def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
     """aftc sitl --speedup 1 --rt: autopilot and plant each pinned to a CPU, different ones
     where there are two, under SCHED_FIFO where the OS allows it (else running, warned)."""

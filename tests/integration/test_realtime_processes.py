@@ -4,6 +4,9 @@ from __future__ import annotations
 import sys
 import time
 
+import pytest
+
+pytestmark = pytest.mark.wall_clock
 
 def test_autopilot_and_plant_fly_in_real_time_and_count_their_periods(tmp_path):
     """The real processes on the wall clock (no lockstep): the vehicle climbs on a takeoff

@@ -107,9 +107,12 @@ def check_fault_status(status, texts, onset=40.0, loss=0.55):
 
 
 def test_helix_mission_lockstep_matches_offline(tmp_path):
-    """The helix to 15 s past the fault (the whole mission: aftc sitl's run, test_cmd_sitl.py)."""
+    """The helix to 15 s past the fault (the whole mission: aftc sitl's run, test_cmd_sitl.py).
+    Both processes poll their HIL socket after answering, as they do by default (the suite's
+    parallel runs set AFTC_HIL_POLL_US=0 for the others)."""
     items = helix_mission()
-    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", FAULT)) as s:
+    poll = ("--hil-poll-us", "1000")
+    with sitl(tmp_path, sim_args=("--start", "20,10,0,0", "--fault", FAULT, *poll), ap_args=poll) as s:
         pos, status, texts, reached = fly(s, items, 55.0)
     t_det = check_fault_status(status, texts)
     assert reached == sorted(reached) and len(reached) >= 25               # about half of it by 55 s

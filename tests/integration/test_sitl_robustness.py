@@ -433,15 +433,21 @@ def test_sigterm_during_start_up_is_one_line_and_status_0(tmp_path, module, prog
     """SIGTERM at moments of the start-up (imports, kernel loading, the shell not yet
     serving, serving): exit status 0 and one line on stderr, never a traceback. (Not within
     the interpreter's own first ~0.1 s, before any line of ours runs: the default action.)"""
+    instance = "41" if program == "aftc-autopilot" else "43"      # the two may run at once
     for k, delay in enumerate((0.3, 0.6, 1.0, 1.6)):
         err = tmp_path / f"{k}.err"
         with err.open("w") as f:
-            proc = subprocess.Popen([sys.executable, "-m", module, "--instance", "41", "--lockstep",
+            proc = subprocess.Popen([sys.executable, "-m", module, "--instance", instance, "--lockstep",
                                      *(("--data-dir", str(tmp_path / f"d{k}")) if program == "aftc-autopilot" else ())],
                                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=f)
-            time.sleep(delay)
-            proc.send_signal(signal.SIGTERM)
-            code = proc.wait(timeout=20)
+            try:
+                time.sleep(delay)
+                proc.send_signal(signal.SIGTERM)
+                code = proc.wait(timeout=20)
+            finally:
+                if proc.poll() is None:          # it hung: no process left behind
+                    proc.kill()
+                    proc.wait(timeout=10)
         text = err.read_text()
         lines = text.strip().splitlines()
         assert code == 0 and "Traceback" not in text and len(lines) == 1, (delay, code, text)
@@ -588,8 +594,7 @@ def test_default_ports_of_instance_1(tmp_path):
             if ap.poll() is not None:
                 break
             m = conn.recv_match(type=["HEARTBEAT", "LOCAL_POSITION_NED"], blocking=True, timeout=0.5)
-            if m is not None:
-                assert m.get_srcSystem() == 2
+            if m is not None and m.get_srcSystem() == 2:   # every vehicle on default ports sends to 14550
                 seen.add(m.get_type())
     finally:
         for proc in (sim, ap):
@@ -710,7 +715,8 @@ def kill_plant(s) -> float:
     return t_kill
 
 
-@pytest.mark.parametrize("action,lockstep", [("motors_off", True), ("hold_command", True), ("motors_off", False)],
+@pytest.mark.parametrize("action,lockstep", [("motors_off", True), ("hold_command", True),
+                                             pytest.param("motors_off", False, marks=pytest.mark.wall_clock)],
                          ids=["motors_off-lockstep", "hold_command-lockstep", "motors_off-realtime"])
 def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lockstep):
     """What docs/mavlink.md promises a ground station that missed the STATUSTEXT (a second
@@ -813,6 +819,7 @@ def test_restarted_plant_is_taken_back_to_the_hold(tmp_path):
     assert all(proc.poll() is not None for proc in s.restarted)
 
 
+@pytest.mark.wall_clock                         # heartbeats at 5 Hz against a 1 s timeout
 def test_gcs_heartbeat_lost_in_flight_lands(tmp_path):
     land, hold = modes.custom_mode_of("land"), modes.custom_mode_of("hold")
     with sitl(tmp_path, ap_args=("--param", "FS_GCS_TIMEOUT=1", "--param", "FS_GCS_ACTION=2")) as s:
