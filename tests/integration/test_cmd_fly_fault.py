@@ -329,18 +329,21 @@ def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarr
     return np.array(rows), texts
 
 
+@pytest.mark.wall_clock
 def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
     """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
     2 m hover: the autopilot is not told; its residual detector takes the weight as the thrust
     scale (a uniform deficit, no motor isolated) and the allocation adapts to it. Measured:
     the altitude dips 38 mm about 0.44 s after the pick-up and climbs back (2.0005 m 9-10 s
-    after), tilts < 0.04 rad while its rotors take the shifted CoM."""
-    with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
+    after), tilts < 0.04 rad while its rotors take the shifted CoM. In real time at 2x: the
+    pick-up is timed 8 s of vehicle time (4 s of wall time) after the command is sent, which
+    a lockstep vehicle, 10-20x faster than the clock, would pass while the CLI starts."""
+    with sitl(tmp_path, lockstep=False, speedup=2.0, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
         s.heartbeat()
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
         m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
         assert m is not None
-        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 8.0      # the CLI starts meanwhile (seconds on a loaded machine)
+        t_pick = math.ceil(m.time_boot_ms * 1e-3) + 8.0
         r = run_aftc("fault", "payload", "--mass", "1", "--offset", "0.1,0.05,-0.1", "--at", t_pick,
                      "--connect", api_out(s))
         assert r.returncode == 0, r.stderr
