@@ -329,16 +329,16 @@ def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarr
     return np.array(rows), texts
 
 
-@pytest.mark.wall_clock
 def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
     """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
     2 m hover: the autopilot is not told; its residual detector takes the weight as the thrust
     scale (a uniform deficit, no motor isolated) and the allocation adapts to it. Measured:
     the altitude dips 38 mm about 0.44 s after the pick-up and climbs back (2.0005 m 9-10 s
-    after), tilts < 0.04 rad while its rotors take the shifted CoM. In real time at 2x: the
-    pick-up is timed 8 s of vehicle time (4 s of wall time) after the command is sent, which
-    a lockstep vehicle, 10-20x faster than the clock, would pass while the CLI starts."""
-    with sitl(tmp_path, lockstep=False, speedup=2.0, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
+    after), tilts < 0.04 rad while its rotors take the shifted CoM. The pick-up is timed 8 s
+    of vehicle time ahead; a lockstep vehicle, 10-20x faster than the clock, may pass that
+    while the CLI starts on a loaded machine, and the plant then picks it up at once (the
+    schedule's exactness: tests/unit/sim_bridge/plant/test_payload.py)."""
+    with sitl(tmp_path, sim_args=("--plant", "6dof", "--sensors", "ideal")) as s:
         s.heartbeat()
         assert s.command(aftc.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 2.0) == aftc.MAV_RESULT_ACCEPTED
         m = s.recv("LOCAL_POSITION_NED", timeout=30, cond=lambda m: m.z < -1.99)
@@ -348,10 +348,12 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
                      "--connect", api_out(s))
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == f"payload 1 kg at 0.1,0.05,-0.1 m at t={t_pick:g} s: sent: ACCEPTED"
-        alt, texts = altitudes(s, t_pick + 10.0)
+        alt, texts = altitudes(s, t_pick + 12.0)   # to 10 s after a pick-up up to 2 s late
         r = run_aftc("fault", "payload", "--mass", "0.5", "--connect", api_out(s))
         one_error_line(r, 1, "payload 0.5 kg at 0,0,0 m now refused: DENIED: AFTC_PAYLOAD: already carrying a payload of 1 kg")
-    assert f"Plant: payload 1 kg picked up at (0.1, 0.05, -0.1) m FLU at {t_pick:.3f} s" in texts, texts
+    t_sent = t_pick
+    t_pick = plant_time(texts, "Plant: payload 1 kg picked up at (0.1, 0.05, -0.1) m FLU at ")
+    assert t_sent <= t_pick < t_sent + 2.0, (t_sent, t_pick)
     before = alt[(alt[:, 0] > t_pick - 2) & (alt[:, 0] < t_pick), 1]
     after = alt[alt[:, 0] >= t_pick]
     low = after[np.argmin(after[:, 1])]
