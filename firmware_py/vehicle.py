@@ -51,6 +51,7 @@ from firmware_py.core.fdi import ESTIMATE_TAU_S
 from firmware_py.core.flight_core import (D_ATT, D_INJ, D_S, D_U, D_FAPP, D_FFILT, ND, CoreState, FlightCore,
                                           fdi_outputs)
 from firmware_py.core.reference import NREF, REF_POS, REF_PSI, REF_VEL, REF_VZ, REF_X, REF_Y, REF_Z
+from firmware_py.core.rotor_loss import GO, HOLD, LANDED, OFF, RL_LOST, RL_PHASE, RL_SPIN, RL_TGT
 from firmware_py.core.state import NX, X_PHI, X_PSI, X_THETA, X_VEL, X_VZ, X_X, X_Y, X_Z
 from firmware_py.estimation import StateEstimation
 from firmware_py.fdi_plugin import PluggedDetector
@@ -147,6 +148,7 @@ class Vehicle:
         self._gps_pending = False        # a HIL_GPS came since the last sensor sample
         self._armed_at = -math.inf       # sensor time of the arming
         self._gps_lost_at: float | None = None   # sensor time GPS was declared lost, while it is
+        self._rotor_lost = -1            # the rotor the core found lost (rotor_loss.py), said once
 
     # ---- the control period -------------------------------------------------
     def control(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -174,11 +176,38 @@ class Vehicle:
         self._w[:] = self._W[0]
         if self.detector is not None:
             self._plug_in()
+        if self.cstate.rl[0, RL_PHASE] != OFF:
+            self._rotor_loss()             # the core flies the recovery: no path, no failsafe
+            return self._w
         self._progress(tau)
         self._landing_check(x)
         self._fault_check()
         self._gps_check()
         return self._w
+
+    def _rotor_loss(self) -> None:
+        """A total rotor loss, the core flying its relaxed hover (rotor_loss.py): the mode and
+        the texts once, the target as the reference, disarmed once it has landed."""
+        rl = self.cstate.rl[0]
+        if self._rotor_lost < 0:
+            self._rotor_lost = int(rl[RL_LOST])
+            self._fault_reported = True
+            self._isolated_reported[self._rotor_lost] = True
+            self.mode = "rotor_loss"
+            self._path, self._path_kind = None, ""
+            how = "holding" if self.cfg.core.rotor_loss == "hold" else "holding, then landing"
+            self._text(aftc.MAV_SEVERITY_EMERGENCY, f"Motor {self._rotor_lost + 1} lost: spinning, no yaw, {how}")
+            self._text(aftc.MAV_SEVERITY_INFO, f"Relaxed hover on 3 rotors, spin {abs(rl[RL_SPIN]):.0f} rad/s")
+        self._ref[REF_POS] = rl[RL_TGT:RL_TGT + 3]
+        self._ref[REF_VEL] = 0.0
+        if rl[RL_PHASE] == LANDED:
+            self._text(aftc.MAV_SEVERITY_INFO, f"Landed on 3 rotors after losing motor {self._rotor_lost + 1}, disarmed")
+            self._disarm()
+
+    @property
+    def rotor_lost(self) -> int | None:
+        """The rotor (1-4) found lost altogether while the vehicle recovers from it, else None."""
+        return self._rotor_lost + 1 if self._rotor_lost >= 0 and self.armed else None
 
     def sense(self, t: float, gyro, accel, mag, pressure_alt_m: float, fields: int) -> np.ndarray:
         """One control period on the sensors (HIL_SENSOR): the estimator's state, then
@@ -358,6 +387,8 @@ class Vehicle:
         return None
 
     def prearm_failure(self) -> str | None:
+        if self._rotor_lost >= 0:
+            return f"motor {self._rotor_lost + 1} lost"
         x = self.x
         if self.estimation is not None:
             ok, why = self.estimation.ready()
@@ -394,6 +425,15 @@ class Vehicle:
         self._text(aftc.MAV_SEVERITY_INFO, "Disarmed")
 
     def set_mode(self, mode: str) -> str | None:
+        if mode == "rotor_loss":
+            return "rotor loss mode is the autopilot's own, on a total rotor loss"
+        if self.rotor_lost is not None:
+            if mode != "land":
+                return "rotor lost: land only"
+            rl = self.cstate.rl[0]
+            if rl[RL_PHASE] == HOLD:
+                rl[RL_PHASE] = GO          # the recovery's landing, from where it holds
+            return None
         if self.gps_lost and mode in GPS_MODES_REFUSED:
             return "GPS lost: hold or land only"
         if mode == "mission" and not self.plan:
@@ -404,6 +444,8 @@ class Vehicle:
         return None
 
     def takeoff(self, altitude: float | None = None) -> str | None:
+        if self.rotor_lost is not None:
+            return "rotor lost: land only"
         if altitude is not None and not (math.isfinite(altitude) and 0.5 <= altitude <= 100.0):
             return "takeoff altitude must be within [0.5, 100] m"
         if self.armed and self._airborne:
@@ -415,6 +457,8 @@ class Vehicle:
         return None
 
     def start_mission(self, first: int = 0) -> str | None:
+        if self.rotor_lost is not None:
+            return "rotor lost: land only"
         if not self.plan:
             return self.plan_error or "no mission"
         if self.gps_lost:
@@ -442,6 +486,8 @@ class Vehicle:
             self._switch("mission")
 
     def reposition(self, target: np.ndarray, speed: float | None = None) -> str | None:
+        if self.rotor_lost is not None:
+            return "rotor lost: land only"
         if not self.armed or not self._airborne:
             return "not flying"
         if not np.all(np.isfinite(target)) or target[2] < 0.5:
@@ -563,6 +609,7 @@ class Vehicle:
     def _restart_core(self, x: np.ndarray) -> None:
         """The core afresh (observer, integrals, FDI) and the flight's own state from x."""
         self.cstate = CoreState.new(1)
+        self._rotor_lost = -1
         if self.detector is not None:
             self.detector.reset()
         self._fault_reported, self._retake = False, False
@@ -634,7 +681,7 @@ class Vehicle:
             mission_state=mstate, home=self.cfg.home, plant_ok=self.plant_ok, gcs_ok=self.gcs_ok,
             speed_mps=self.speed, load=0.0,
             estimator=None if self.estimation is None else self.estimation.status(),
-            **self._sensor_health())
+            heading_held=self.rotor_lost is None, **self._sensor_health())
 
     def _sensor_failure(self) -> str | None:
         """The first unhealthy sensor (a pre-arm check: the estimator's convergence is judged on

@@ -15,6 +15,7 @@ import numpy as np
 from firmware_py.core.calibration import load_calibration
 
 RECONFIG_MODES = ("none", "addition", "scaling")
+ROTOR_LOSS_MODES = ("off", "land", "hold")        # after a total rotor loss (rotor_loss.py)
 FDI_METHODS = ("inversion", "polynomial", "residual")
 
 # Layout of the packed vector (compile-time constants in the kernels).
@@ -24,7 +25,10 @@ FF, ANGMAX = 26, 27
 OL0, OK0, ODL0 = 28, 34, 40                      # observer L, K, delta, 6 channels each
 FDI_THR, FDI_PERSIST, FDI_MINALT, FDI_TAU, RECONF, FMAX, FDI_METHOD, FDI_DELAY = range(46, 54)
 FDI_MTAU, FDI_BTAU, FDI_CK, FDI_CH, FDI_RTAU, FDI_EXC = range(54, 60)   # the residual detector's (fdi.py)
-NCP = 60
+# After a total rotor loss (rotor_loss.py): recovery mode, detector, equilibrium, gains, limits
+(RL_MODE, RL_THR, RL_WIN, RL_PERSIST, RL_RHO, RL_KP, RL_KD, RL_KN, RL_KW, RL_TILT, RL_HOLD, RL_SPEED,
+ RL_DESCENT) = range(60, 73)
+NCP = 73
 
 
 @dataclass(frozen=True)
@@ -118,6 +122,24 @@ class CoreConfig:
     fdi_cusum_h: float = 0.004
     reconfig: str = "addition"
     max_applied_loss: float = 0.95
+    # After a total rotor loss (rotor_loss.py, docs/rotor_loss.md): off (fly on with the SMC,
+    # which cannot hold it), land (hold, then land where the loss happened) or hold; the
+    # detector's share threshold, window and persistence; the relaxed hover's opposite-rotor
+    # ratio; its gains (position kp 1/s², kd 1/s, primary axis 1/s, rates 1/s), the tilt limit
+    # of the primary axis, the hold before landing, the speed to the landing point, the descent.
+    rotor_loss: str = "land"
+    rl_threshold: float = 0.9
+    rl_window_s: float = 0.05
+    rl_persistence_s: float = 0.01
+    rl_opposite_ratio: float = 0.3
+    rl_pos_kp: float = 1.0
+    rl_pos_kd: float = 1.8
+    rl_axis_k: float = 2.0
+    rl_rate_k: float = 25.0
+    rl_tilt_max: float = 0.35
+    rl_hold_s: float = 3.0
+    rl_speed_m_s: float = 1.0
+    rl_descent_m_s: float = 0.5
     # Polynomial loss map per motor, highest power first; None: the bundled calibration
     # (read only when fdi_method is "polynomial").
     poly: tuple[tuple[float, ...], ...] | None = None
@@ -125,6 +147,8 @@ class CoreConfig:
     def __post_init__(self) -> None:
         if self.reconfig not in RECONFIG_MODES:
             raise ValueError(f"reconfig must be one of {RECONFIG_MODES}, not {self.reconfig!r}")
+        if self.rotor_loss not in ROTOR_LOSS_MODES:
+            raise ValueError(f"rotor_loss must be one of {ROTOR_LOSS_MODES}, not {self.rotor_loss!r}")
         if self.fdi_method not in FDI_METHODS:
             raise ValueError(f"fdi_method must be one of {FDI_METHODS}, not {self.fdi_method!r}")
         for f in fields(self):
@@ -168,6 +192,19 @@ class CoreConfig:
         v[FDI_BTAU] = self.fdi_baseline_s
         v[FDI_CK] = self.fdi_cusum_drift
         v[FDI_CH] = self.fdi_cusum_h
+        v[RL_MODE] = ROTOR_LOSS_MODES.index(self.rotor_loss)
+        v[RL_THR] = self.rl_threshold
+        v[RL_WIN] = self.rl_window_s
+        v[RL_PERSIST] = self.rl_persistence_s
+        v[RL_RHO] = self.rl_opposite_ratio
+        v[RL_KP] = self.rl_pos_kp
+        v[RL_KD] = self.rl_pos_kd
+        v[RL_KN] = self.rl_axis_k
+        v[RL_KW] = self.rl_rate_k
+        v[RL_TILT] = self.rl_tilt_max
+        v[RL_HOLD] = self.rl_hold_s
+        v[RL_SPEED] = self.rl_speed_m_s
+        v[RL_DESCENT] = self.rl_descent_m_s
         return v
 
     def poly_matrix(self) -> np.ndarray:

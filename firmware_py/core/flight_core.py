@@ -6,6 +6,8 @@ Order within a period (measurement x_k in, rotor commands w_k out):
      with a detector plug-in, fdi_plugin.py, the plug-in's of the last period)
   3. position loop -> desired attitude; SMC -> U_R; reconfiguration gains from
      the *estimated* loss; allocation with saturation -> w_k
+  or, once a rotor is found lost altogether (rotor_loss.py, its own detector every period):
+     the relaxed hover on the three rotors left, flying its own hold-and-land target
 The core sees the measured state only. It has no access to the plant's faults.
 
 `CoreState` holds the per-vehicle arrays; `step` updates them in place (they are
@@ -19,14 +21,18 @@ import numpy as np
 
 from firmware_py.airframe import Airframe
 from firmware_py.core.allocation import allocate, motor_gains
-from firmware_py.core.config import FDI_METHOD, FMAX, RECONF, CoreConfig
-from firmware_py.core.fdi import (DETECTED, NDET, NFDI, R_ACC, R_ADAPT, R_EXT, R_EXT_ISO, R_EXT_LOSS, R_EXT_SCALE,
-                                  R_EXT_T, R_SCALE, R_SMAX, RESIDUAL, T_DETECT, fdi_update, loss_by_inversion,
-                                  loss_by_polynomial, loss_by_residual)
+from firmware_py.core.config import (FDI_DELAY, FDI_METHOD, FDI_MTAU, FMAX, RECONF, RL_DESCENT, RL_HOLD, RL_KD,
+                                     RL_KN, RL_KP, RL_KW, RL_MODE, RL_PERSIST, RL_RHO, RL_SPEED, RL_THR, RL_TILT,
+                                     RL_WIN, CoreConfig)
+from firmware_py.core.fdi import (AIRBORNE_S, DETECTED, NDET, NFDI, R_ACC, R_ADAPT, R_EXT, R_EXT_ISO, R_EXT_LOSS,
+                                  R_EXT_SCALE, R_EXT_T, R_SCALE, R_SMAX, RESIDUAL, T_DETECT, fdi_update,
+                                  loss_by_inversion, loss_by_polynomial, loss_by_residual)
 from firmware_py.core.jit import kernel, vehicle_loop
 from firmware_py.core.observer import VEL, injection, observer_update
 from firmware_py.core.position_loop import desired_attitude
 from firmware_py.core.reference import REF_AZ, REF_VZ, REF_Z
+from firmware_py.core.rotor_loss import (NRL, OFF, RL_LOST, RL_PHASE, RL_SHARE, declare, relaxed_hover,
+                                         total_loss_update)
 from firmware_py.core.smc import smc_controls
 from firmware_py.core.state import NX, X_Z
 
@@ -41,7 +47,11 @@ D_FFILT = 25     # filtered loss estimate (what detection looks at), 4
 D_SCALE = 29     # the residual detector's thrust scale (1: as modelled; NaN other methods)
 D_STAT = 30      # each motor's test statistic's largest value so far, 4: its CUSUM (residual), its
                  # time above FDI_THR (others)
-ND = 34
+D_RL_PHASE = 34  # the rotor-loss recovery's phase (rotor_loss.OFF ... LANDED)
+D_RL_LOST = 35   # the lost rotor, 1-4 (0: none)
+D_RL_SHARE = 36  # each rotor's missing torque share, the total-loss detector's statistic, 4
+D_RL_AXIS = 40   # relaxed hover: the wanted primary axis seen from the body (3) and the thrust sum (N)
+ND = 44
 
 
 class CoreState(NamedTuple):
@@ -57,13 +67,14 @@ class CoreState(NamedTuple):
     isolated: np.ndarray   # (N, 4) bool, latched
     fdi: np.ndarray        # (N, NFDI) [detected, t_detect, airborne time] (fdi.py)
     det: np.ndarray        # (N, NDET) the residual detector's filters and baselines (fdi.py R_*)
+    rl: np.ndarray         # (N, NRL) the total-loss detector and the recovery (rotor_loss.py RL_*)
 
     @classmethod
     def new(cls, n: int) -> "CoreState":
         return cls(np.zeros((n, 4)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, NX)),
                    np.zeros((n, 4)), np.zeros(n, dtype=np.bool_), np.zeros((n, 4)),
                    np.zeros((n, 4)), np.zeros((n, 4), dtype=np.bool_), np.zeros((n, NFDI)),
-                   np.zeros((n, NDET)))
+                   np.zeros((n, NDET)), np.zeros((n, NRL)))
 
     def copy(self) -> "CoreState":
         return CoreState(*(a.copy() for a in self))
@@ -72,8 +83,8 @@ class CoreState(NamedTuple):
 # Position of each array in a CoreState. A kernel reads them as cs[CS_INTEG], ..., never as
 # cs.integ or by unpacking: in a prange body numba dropped writes made through those (jit.py).
 (CS_INTEG, CS_V_EST, CS_E, CS_X_PREV, CS_W_PREV, CS_STARTED, CS_F_FILT, CS_TIMERS, CS_ISOLATED,
- CS_FDI, CS_DET) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
-                                                 "f_filt", "timers", "isolated", "fdi", "det"))
+ CS_FDI, CS_DET, CS_RL) = map(CoreState._fields.index, ("integ", "v_est", "e", "x_prev", "w_prev", "started",
+                                                        "f_filt", "timers", "isolated", "fdi", "det", "rl"))
 
 
 class FdiOutputs(NamedTuple):
@@ -100,7 +111,7 @@ def fdi_outputs(cs: CoreState, i: int) -> FdiOutputs:
 def scratch():
     """Work arrays of one vehicle's period (allocated once per caller, not per period)."""
     return (np.ones(4), np.empty(NX), np.empty(NX), np.empty(6), np.empty(4), np.empty(4),
-            np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3))
+            np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(3), np.zeros(4))
 
 
 @kernel
@@ -126,6 +137,40 @@ def detect(i, x, acc, inj, t, dt, cp, af, poly, cs, ones, f_raw, f_app):
 
 
 @kernel
+def rotor_loss_period(i, x, t, dt, cp, af, scale, cs, w, rld, smc_out):
+    """The total-loss detector's period of vehicle i and, once a rotor is lost, the relaxed
+    hover's commands in w (rld: its diagnostics; smc_out, the SMC's u, s, f_app and desired
+    attitude, as it leaves them: zero, the lost rotor's loss 1). Returns whether it flies."""
+    rl = cs[CS_RL]
+    recovery = int(cp[RL_MODE])
+    if recovery > 0:
+        airborne = cs[CS_FDI][i, AIRBORNE_S] >= cp[FDI_DELAY]
+        k = total_loss_update(x, cs[CS_W_PREV][i], airborne, t, dt,
+                              (cp[RL_THR], cp[RL_WIN], cp[RL_PERSIST], cp[FDI_MTAU]), af, rl[i])
+        if k >= 0:
+            declare(k, x, t, cp[RL_RHO], af, rl[i])
+    if rl[i, RL_PHASE] == OFF:
+        return False
+    # what the FDI says from now: that rotor isolated, all lost
+    lost = int(rl[i, RL_LOST])
+    fdi = cs[CS_FDI]
+    if fdi[i, DETECTED] == 0.0:
+        fdi[i, DETECTED] = 1.0
+        fdi[i, T_DETECT] = t
+    cs[CS_ISOLATED][i, lost] = True
+    cs[CS_F_FILT][i, lost] = 1.0
+    relaxed_hover(x, recovery, (cp[RL_KP], cp[RL_KD], cp[RL_KN], cp[RL_KW]),
+                  (cp[RL_TILT], cp[RL_HOLD], cp[RL_SPEED], cp[RL_DESCENT], dt), scale, af, rl[i], w, rld)
+    u, s, f_app, att = smc_out
+    for j in range(4):
+        u[j] = 0.0
+        s[j] = 0.0
+        f_app[j] = 1.0 if j == lost else 0.0
+    att[0] = att[1] = att[2] = 0.0
+    return True
+
+
+@kernel
 def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     """One period of vehicle i: measured state x (NX), specific force acc (3: world ENU, the
     estimator's bias-corrected accelerometer; NaN on the exact state) and reference ref (NREF)
@@ -139,7 +184,7 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
     started = cs[CS_STARTED]
     f_filt = cs[CS_F_FILT]
     det = cs[CS_DET]
-    ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att = scr
+    ones, a0, a1, inj, f_raw, f_app, gains, u, s, w, zref, att, rld = scr
     mode = int(cp[RECONF])
     # 1. observer
     if started[i]:
@@ -159,22 +204,24 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         scale = det[i, R_EXT_SCALE]
     else:
         scale = det[i, R_ADAPT] if cp[FDI_METHOD] == RESIDUAL else 0.0
-    # 3. control
-    phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
-    att[0] = phi_d
-    att[1] = theta_d
-    att[2] = psi_d
-    zref[0] = ref[REF_Z]
-    zref[1] = ref[REF_VZ]
-    zref[2] = ref[REF_AZ]
-    # Integrators frozen while resting on the ground with nowhere to go.
-    integrate = x[X_Z] > 0.02 or ref[REF_Z] > 0.02
-    smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
-    motor_gains(f_app, mode, gains)
-    if scale > 0.0:                        # the thrust scale adapted to (fdi.py)
-        for j in range(4):
-            gains[j] /= scale
-    allocate(u, gains, af, w)
+    # 2b. a rotor lost altogether (rotor_loss.py), unless the recovery is off
+    if not rotor_loss_period(i, x, t, dt, cp, af, scale, cs, w, rld, (u, s, f_app, att)):
+        # 3. control
+        phi_d, theta_d, psi_d = desired_attitude(x, ref, cp, af)
+        att[0] = phi_d
+        att[1] = theta_d
+        att[2] = psi_d
+        zref[0] = ref[REF_Z]
+        zref[1] = ref[REF_VZ]
+        zref[2] = ref[REF_AZ]
+        # Integrators frozen while resting on the ground with nowhere to go.
+        integrate = x[X_Z] > 0.02 or ref[REF_Z] > 0.02
+        smc_controls(x, zref, att, integ[i], cp, af, dt, integrate, u, s)
+        motor_gains(f_app, mode, gains)
+        if scale > 0.0:                        # the thrust scale adapted to (fdi.py)
+            for j in range(4):
+                gains[j] /= scale
+        allocate(u, gains, af, w)
     for j in range(4):
         W_out[i, j] = w[j]
         w_prev[i, j] = w[j]
@@ -185,6 +232,12 @@ def core_vehicle(i, x, acc, ref, t, dt, cp, af, poly, cs, W_out, diag, scr):
         diag[i, D_FFILT + j] = det[i, R_EXT_LOSS + j] if plugged else f_filt[i, j]
         diag[i, D_STAT + j] = det[i, R_SMAX + j]
     diag[i, D_SCALE] = det[i, R_SCALE] if cp[FDI_METHOD] == RESIDUAL else np.nan
+    rl = cs[CS_RL]
+    diag[i, D_RL_PHASE] = rl[i, RL_PHASE]
+    diag[i, D_RL_LOST] = rl[i, RL_LOST] + 1.0 if rl[i, RL_PHASE] != OFF else 0.0
+    for j in range(4):
+        diag[i, D_RL_SHARE + j] = rl[i, RL_SHARE + j]
+        diag[i, D_RL_AXIS + j] = rld[j]
     for j in range(3):
         det[i, R_ACC + j] = acc[j]
     for j in range(3):

@@ -8,6 +8,10 @@ RTL 5, LAND 6 (px4_custom_mode.h); AUTO_MISSION is 0x04040000.
 Choices:
 - The modes are ``hold`` (AUTO_LOITER), ``takeoff``, ``mission``, ``land``, ``rtl``; the
   vehicle boots in ``hold``, so AUTO_READY is not offered.
+- ``rotor_loss``: the degraded mode the autopilot enters by itself on a total rotor loss
+  (relaxed hover, then land: docs/rotor_loss.md). PX4 has no such mode; it is AUTO sub mode
+  11 (PX4's first one for external modes, AUTO_EXTERNAL1), non-standard, named "Rotor loss"
+  in AVAILABLE_MODES and not user-selectable (MAV_MODE_PROPERTY_NOT_USER_SELECTABLE).
 - Standard modes: hold -> POSITION_HOLD (PX4 gives it to POSCTL; we have no stick mode
   and hold is what the vehicle does with centred sticks), rtl -> SAFE_RECOVERY (the
   standard name of return / RTL).
@@ -40,6 +44,7 @@ class FlightMode:
     main: int             # PX4 main mode
     sub: int              # PX4 sub mode
     standard_mode: int    # MAV_STANDARD_MODE
+    selectable: bool = True   # a ground station may ask for it
 
     @property
     def custom_mode(self) -> int:
@@ -52,10 +57,11 @@ MODES: tuple[FlightMode, ...] = (
     FlightMode("mission", "Mission", PX4_MAIN_AUTO, 4, aftc.MAV_STANDARD_MODE_MISSION),
     FlightMode("land", "Land", PX4_MAIN_AUTO, 6, aftc.MAV_STANDARD_MODE_LAND),
     FlightMode("rtl", "Return", PX4_MAIN_AUTO, 5, aftc.MAV_STANDARD_MODE_SAFE_RECOVERY),
+    FlightMode("rotor_loss", "Rotor loss", PX4_MAIN_AUTO, 11, aftc.MAV_STANDARD_MODE_NON_STANDARD, selectable=False),
 )
 _BY_NAME = {m.name: m for m in MODES}
 _BY_MAIN_SUB = {(m.main, m.sub): m.name for m in MODES}
-_BY_STANDARD = {m.standard_mode: m.name for m in MODES}
+_BY_STANDARD = {m.standard_mode: m.name for m in MODES if m.standard_mode != aftc.MAV_STANDARD_MODE_NON_STANDARD}
 
 
 def mode_info(name: str) -> FlightMode:

@@ -36,8 +36,8 @@ Choices where the spec leaves room:
   mission mode, else 2 (suspended).
 - CURRENT_MODE.intended_custom_mode: ``intended_mode`` (a field added to the snapshot
   for modes left on a failsafe), the current mode when None.
-- AVAILABLE_MODES: mode_name is empty, as the spec asks for standard modes (all ours
-  are): a GCS names them itself. properties 0 (all user-selectable).
+- AVAILABLE_MODES: mode_name is empty for standard modes, as the spec asks (a GCS names
+  them itself); the one non-standard mode, rotor_loss, is named and not user-selectable.
 - AUTOPILOT_VERSION advertises only what the protocol modules implement
   (``DEFAULT_CAPABILITIES``); flight_sw_version is the package version.
 - Integer fields are rounded and clamped to their range; a non-finite value sends the
@@ -127,6 +127,7 @@ class VehicleSnapshot:
     estimator: dict | None = None      # ESTIMATOR_STATUS fields when flying on sensors, else None
     sensor_bits: tuple[int, int, int] | None = None   # flying on sensors: (present, enabled, health)
     errors: tuple[int, int, int, int] = (0, 0, 0, 0)  # SYS_STATUS errors_count1..4 (estimator refusals)
+    heading_held: bool = True          # False in the relaxed hover after a rotor loss (yaw given up)
 
     def __post_init__(self) -> None:
         # A bad name would otherwise only fail inside a builder, at message rate.
@@ -233,6 +234,8 @@ def sys_status(snap: VehicleSnapshot) -> list[Message]:
         present = s_present | _CONTROL | _MOTORS
         enabled = s_enabled | flown
         health = s_health | (_CONTROL if snap.plant_ok else 0) | motors
+    if not snap.heading_held:                    # a rotor lost: the vehicle spins, yaw given up
+        health &= ~aftc.MAV_SYS_STATUS_SENSOR_YAW_POSITION
     errors = [_int(n, 0, UINT16_MAX) for n in snap.errors]
     return [aftc.MAVLink_sys_status_message(
         present, enabled, health, _int(snap.load * 1000, 0, 1000),
@@ -280,7 +283,7 @@ def global_position_int(snap: VehicleSnapshot) -> list[Message]:
     vn, ve, vd = (_int(v * 100, -32768, 32767) for v in ned.vel)
     return [aftc.MAVLink_global_position_int_message(
         _ms(snap.time_s), _deg_e7(lat), _deg_e7(lon), round(alt * 1e3), round(-ned.pos[2] * 1e3),
-        vn, ve, vd, _cdeg(ned.euler[2]))]
+        vn, ve, vd, _cdeg(ned.euler[2]) if snap.heading_held else UINT16_MAX)]
 
 
 def gps_raw_int(snap: VehicleSnapshot) -> list[Message]:
@@ -442,8 +445,10 @@ def autopilot_version(sysid: int, capabilities: int = DEFAULT_CAPABILITIES,
 def available_modes() -> list[Message]:
     """AVAILABLE_MODES for every mode, in modes.MODES order (mode_index from 1)."""
     n = len(modes.MODES)
-    return [aftc.MAVLink_available_modes_message(n, i + 1, m.standard_mode, m.custom_mode, 0, b"")
-            for i, m in enumerate(modes.MODES)]
+    return [aftc.MAVLink_available_modes_message(
+        n, i + 1, m.standard_mode, m.custom_mode, 0 if m.selectable else aftc.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE,
+        b"" if m.standard_mode != aftc.MAV_STANDARD_MODE_NON_STANDARD else m.label.encode())
+        for i, m in enumerate(modes.MODES)]
 
 
 def available_modes_one(index: int) -> list[Message]:

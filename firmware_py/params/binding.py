@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, CoreConfig, SmcGains
+from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, ROTOR_LOSS_MODES, CoreConfig, SmcGains
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.mavlink.params import ParamDef, Value
 
@@ -58,6 +58,11 @@ def _core_values(config: CoreConfig) -> dict[str, Value]:
             "FDI_CUSUM_K": config.fdi_cusum_drift, "FDI_CUSUM_H": config.fdi_cusum_h,
             "RECONF_MODE": RECONFIG_MODES.index(config.reconfig),
             "RECONF_MAX_LOSS": config.max_applied_loss}
+    out |= {"RL_MODE": ROTOR_LOSS_MODES.index(config.rotor_loss), "RL_THR": config.rl_threshold,
+            "RL_WIN": config.rl_window_s, "RL_PERSIST": config.rl_persistence_s, "RL_RHO": config.rl_opposite_ratio,
+            "RL_POS_KP": config.rl_pos_kp, "RL_POS_KD": config.rl_pos_kd, "RL_AXIS_K": config.rl_axis_k,
+            "RL_RATE_K": config.rl_rate_k, "RL_TILT_MAX": config.rl_tilt_max, "RL_HOLD_S": config.rl_hold_s,
+            "RL_SPEED": config.rl_speed_m_s, "RL_DESCENT": config.rl_descent_m_s}
     return out
 
 
@@ -124,7 +129,11 @@ def core_config_from(values: Mapping[str, Value]) -> CoreConfig:
         fdi_residual_filter_s=v["FDI_RES_FILT"], fdi_manoeuvre_band=v["FDI_EXC_K"],
         fdi_baseline_s=v["FDI_BASE_TAU"], fdi_cusum_drift=v["FDI_CUSUM_K"], fdi_cusum_h=v["FDI_CUSUM_H"],
         reconfig=RECONFIG_MODES[v["RECONF_MODE"]],
-        max_applied_loss=v["RECONF_MAX_LOSS"])
+        max_applied_loss=v["RECONF_MAX_LOSS"],
+        rotor_loss=ROTOR_LOSS_MODES[v["RL_MODE"]], rl_threshold=v["RL_THR"], rl_window_s=v["RL_WIN"],
+        rl_persistence_s=v["RL_PERSIST"], rl_opposite_ratio=v["RL_RHO"], rl_pos_kp=v["RL_POS_KP"],
+        rl_pos_kd=v["RL_POS_KD"], rl_axis_k=v["RL_AXIS_K"], rl_rate_k=v["RL_RATE_K"], rl_tilt_max=v["RL_TILT_MAX"],
+        rl_hold_s=v["RL_HOLD_S"], rl_speed_m_s=v["RL_SPEED"], rl_descent_m_s=v["RL_DESCENT"])
 
 
 def nav_settings_from(values: Mapping[str, Value]) -> NavSettings:

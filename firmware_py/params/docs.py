@@ -18,6 +18,7 @@ GROUP_TITLES = {
     "SMO": "Sliding-mode observer, groups VEL [vx, vy, vz] and RATE [p, q, r]",
     "FDI": "Fault detection and isolation",
     "RECONF": "Reconfiguration",
+    "RL": "After a total rotor loss: relaxed hover and landing (docs/rotor_loss.md)",
     "LOOP": "Loop",
     "MIS": "Mission",
     "NAV": "Navigation",

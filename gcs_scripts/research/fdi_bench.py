@@ -178,7 +178,9 @@ def sim_config(bench: Bench, f: Flight):
     from sim_bridge.runners.flight import SimConfig
     faults = (MotorFault(f.motor, f.loss, f.onset_s),) if f.faulty else ()
     return SimConfig(trajectory=f.trajectory, duration_s=bench.duration_s, faults=faults,
-                     core=CoreConfig(gains=load_gains("default"),
+                     # the detectors of a partial loss compared alone: the total-loss recovery
+                     # (rotor_loss.py, on by default) off, so that a 90 % loss is theirs to find
+                     core=CoreConfig(gains=load_gains("default"), rotor_loss="off",
                                      **({} if is_plugin(f.detector) else {"fdi_method": f.detector})),
                      log_hz=bench.log_hz, fault_free_companion=False, world=world_of(bench, f),
                      fdi_plugin=f.detector if is_plugin(f.detector) else "")

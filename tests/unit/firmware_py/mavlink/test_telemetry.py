@@ -73,7 +73,7 @@ def test_px4_custom_mode_numbers():
     assert modes.custom_mode_of("mission") == 0x04040000         # PX4 AUTO_MISSION
     assert {m.name: m.custom_mode for m in modes.MODES} == {
         "hold": 0x03040000, "takeoff": 0x02040000, "mission": 0x04040000,
-        "land": 0x06040000, "rtl": 0x05040000}
+        "land": 0x06040000, "rtl": 0x05040000, "rotor_loss": 0x0B040000}   # AUTO_EXTERNAL1
     assert modes.mode_info("rtl").standard_mode == aftc.MAV_STANDARD_MODE_SAFE_RECOVERY
     assert modes.mode_info("rtl").label == "Return"
 
@@ -86,7 +86,10 @@ def test_mode_round_trips(mode):
     assert modes.mode_from_set_mode(flags, 4.0, float(mode.sub)) == mode.name
     # MAVSDK adds SAFETY_ARMED when the vehicle is armed
     assert modes.mode_from_set_mode(flags + aftc.MAV_MODE_FLAG_SAFETY_ARMED, 4.0, mode.sub) == mode.name
-    assert modes.mode_from_standard(float(mode.standard_mode)) == mode.name
+    if mode.standard_mode != aftc.MAV_STANDARD_MODE_NON_STANDARD:
+        assert modes.mode_from_standard(float(mode.standard_mode)) == mode.name
+    else:                                      # MAV_STANDARD_MODE 0 names no mode to switch to
+        assert modes.mode_from_standard(0.0) is None
 
 
 def test_unknown_modes_are_none():
@@ -409,14 +412,17 @@ def test_autopilot_version():
 
 def test_available_modes():
     every = wire(telemetry.available_modes())
-    assert [m.mode_index for m in every] == [1, 2, 3, 4, 5]
-    assert {m.number_modes for m in every} == {5}
+    assert [m.mode_index for m in every] == [1, 2, 3, 4, 5, 6]
+    assert {m.number_modes for m in every} == {6}
     assert [(m.standard_mode, m.custom_mode) for m in every] == [
         (m.standard_mode, m.custom_mode) for m in modes.MODES]
+    # standard modes unnamed and selectable; the rotor-loss mode named, the autopilot's own
+    assert [(m.mode_name, m.properties) for m in every] == [("", 0)] * 5 + [
+        ("Rotor loss", aftc.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE)]
     (mission,) = wire(telemetry.available_modes_one(3))
     assert (mission.standard_mode, mission.custom_mode) == (aftc.MAV_STANDARD_MODE_MISSION, 0x04040000)
-    assert len(telemetry.available_modes_one(0)) == 5
-    assert telemetry.available_modes_one(6) == [] and telemetry.available_modes_one(-1) == []
+    assert len(telemetry.available_modes_one(0)) == 6
+    assert telemetry.available_modes_one(7) == [] and telemetry.available_modes_one(-1) == []
 
 
 def test_status_texts():

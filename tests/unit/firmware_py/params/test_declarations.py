@@ -6,7 +6,7 @@ from dataclasses import fields
 
 import pytest
 
-from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, CoreConfig, load_gains
+from firmware_py.core.config import FDI_METHODS, RECONFIG_MODES, ROTOR_LOSS_MODES, CoreConfig, load_gains
 from firmware_py.core.estimator_config import EstimatorConfig
 from firmware_py.params import declarations
 from firmware_py.params.binding import (estimator_config_from, failsafe_settings_from, nav_settings_from,
@@ -56,7 +56,7 @@ def test_every_default_but_the_table_only_ones_has_an_owner_in_the_code():
 
 def test_enumerations_are_the_codes():
     actions = tuple(a.name.lower() for a in FailsafeAction)
-    assert VALUE_NAMES == {"FDI_METHOD": FDI_METHODS, "RECONF_MODE": RECONFIG_MODES,
+    assert VALUE_NAMES == {"FDI_METHOD": FDI_METHODS, "RECONF_MODE": RECONFIG_MODES, "RL_MODE": ROTOR_LOSS_MODES,
                            "FS_GCS_ACTION": actions, "FS_FAULT_ACTION": actions,
                            "FS_GPS_ACTION": actions[:3],           # no return without GPS
                            "FS_PLANT_ACTION": tuple(a.name.lower() for a in PlantAction)}
