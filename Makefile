@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
-PYTEST_ARGS ?= -n 2   # two workers (CI has 2 cores); wall_clock tests run alone (tests/conftest.py)
+PYTEST_ARGS ?= -n 2   # the integration tests on two workers (CI has 2 cores); wall_clock tests run alone (tests/conftest.py)
 
 .PHONY: setup demo test test-fast bench reproduce clean clean-cache
 
@@ -23,11 +23,13 @@ demo: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/aftc reproduce --out docs
 
-test: $(STAMP)  ## everything: tests/unit and tests/integration
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+test: $(STAMP)  ## everything: tests/unit (one process: a cold cache compiles each kernel once), then tests/integration on two workers
+	$(BIN)/python -m pytest -q tests/unit; u=$$?; [ $$u -eq 5 ] && u=0; \
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS) tests/integration; i=$$?; [ $$i -eq 5 ] && i=0; \
+	[ $$u -eq 0 ] && [ $$i -eq 0 ]
 
 test-fast: $(STAMP)  ## tests/unit only: no process, no socket (under a minute)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS) tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(BIN)/python -m pytest -q tests/unit; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 bench: $(STAMP)  ## figures for docs/performance.md (about 10 minutes; run on a quiet machine)
 	$(BIN)/python benchmarks/bench_offline.py

@@ -13,6 +13,7 @@ import io
 import math
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -365,6 +366,22 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
     assert late.min() > low[1] + 0.005 and abs(late.mean() - 2.0) < 0.015   # and climbs back
 
 
+def run_aftc_reading(s, texts: list[str], *args) -> subprocess.CompletedProcess:
+    """run_aftc while this thread keeps reading the vehicle's messages (its STATUSTEXTs into
+    texts): a lockstep vehicle fills any socket buffer while a CLI starts on a loaded machine."""
+    done: list = []
+    worker = threading.Thread(target=lambda: done.append(run_aftc(*args)), daemon=True)
+    worker.start()
+    deadline = time.monotonic() + 60.0
+    while worker.is_alive() and time.monotonic() < deadline:
+        m = s.recv(["STATUSTEXT"], timeout=0.2)
+        if m is not None:
+            texts.append(m.text)
+    worker.join(timeout=max(deadline - time.monotonic(), 0.0) + 1.0)
+    assert done, "the CLI did not end"
+    return done[0]
+
+
 def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[list, list[str]]:
     """(vehicle time s, flags, pos_horiz_accuracy) of ESTIMATOR_STATUS up to vehicle time until_s
     (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs (vehicle_reports)."""
@@ -392,14 +409,17 @@ def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path
         m = s.recv("LOCAL_POSITION_NED", timeout=60, cond=lambda m: m.z < -1.9)
         assert m is not None
         before, _ = estimator_until(s, m.time_boot_ms * 1e-3 + 2.0)
-        r = run_aftc("fault", "gps", "--off", "--connect", api_out(s))
+        sent_off, sent_on = [], []
+        r = run_aftc_reading(s, sent_off, "fault", "gps", "--off", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS off: sent: ACCEPTED", r.stderr
         t_off = before[-1][0]
         during, texts = estimator_until(s, t_off + 12.0)
-        r = run_aftc("fault", "gps", "--on", "--connect", api_out(s))
+        texts = sent_off + texts
+        r = run_aftc_reading(s, sent_on, "fault", "gps", "--on", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS on: sent: ACCEPTED", r.stderr
         t_on = during[-1][0]
         after, texts_after = estimator_until(s, t_on + 5.0)
+        texts_after = sent_on + texts_after
         last = s.recv("LOCAL_POSITION_NED", timeout=5.0)
     t_off = plant_time(texts, "Plant: GPS off (no fixes delivered) at ")
     t_on = plant_time(texts_after, "Plant: GPS back at ")
