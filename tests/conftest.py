@@ -125,8 +125,10 @@ def pytest_unconfigure(config):
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    """A test marked wall_clock (it measures real-time behaviour: deadlines met, a link's
-    timeout in seconds) runs while no other test does; the others share. A readers-writer
+    """A test marked alone runs while no other test does; the others share. Alone: the tests
+    that measure real-time behaviour (deadlines met, a link's timeout in seconds), and those
+    whose CLI process races a lockstep vehicle (its start, seconds on a loaded machine, is
+    many seconds of the vehicle's time: a command late, a reading missed). A readers-writer
     lock on a file (flock) around the whole protocol (the module fixtures' flights set up
     and torn down in it too), with a turnstile so that a waiting wall-clock test is not
     starved by the other worker's next tests. Serial runs take it uncontended."""
@@ -134,7 +136,7 @@ def pytest_runtest_protocol(item, nextitem):
     if not path or not Path(path).exists():
         yield
         return
-    alone = item.get_closest_marker("wall_clock") is not None
+    alone = item.get_closest_marker("alone") is not None
     with open(path, "rb") as turnstile, open(path + ".rw", "ab") as rw:
         fcntl.flock(turnstile, fcntl.LOCK_EX)
         try:

@@ -13,7 +13,6 @@ import io
 import math
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -198,6 +197,7 @@ def test_no_vehicle_exits_2_within_the_timeout():
 
 # --- real processes --------------------------------------------------------------------------
 
+@pytest.mark.alone
 def test_fly_missions_to_their_end_then_refusals(tmp_path):
     items = square_mission(square=SMALL_SQUARE, land=True)
     plan = tmp_path / "square.waypoints"
@@ -239,6 +239,7 @@ def test_fly_missions_to_their_end_then_refusals(tmp_path):
         one_error_line(r, 2, "vehicle 1 has no mission")
 
 
+@pytest.mark.alone
 def test_fly_fails_when_the_vehicle_disarms_in_flight(tmp_path):
     items = square_mission(square=SMALL_SQUARE)                 # no LAND: fly would land it
     with sitl(tmp_path, ap_args=("--param", "MIS_STEPS=1")) as s:
@@ -256,6 +257,7 @@ def test_fly_fails_when_the_vehicle_disarms_in_flight(tmp_path):
         assert last.startswith("aftc fly: failed: ") and ("disarmed in flight" in last or "crashed" in last), err
 
 
+@pytest.mark.alone
 def test_fault_inject_both_routes_clear_and_watch_in_hover(tmp_path):
     with sitl(tmp_path) as s:
         s.heartbeat()
@@ -330,6 +332,7 @@ def altitudes(s, until_s: float, wall_timeout_s: float = 60.0) -> tuple[np.ndarr
     return np.array(rows), texts
 
 
+@pytest.mark.alone
 def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_path):
     """1 kg (the airframe's own mass) 10 cm forward, 5 cm left and 10 cm below, picked up in a
     2 m hover: the autopilot is not told; its residual detector takes the weight as the thrust
@@ -366,22 +369,6 @@ def test_a_6dof_vehicle_picks_up_a_payload_through_the_cli_and_keeps_flying(tmp_
     assert late.min() > low[1] + 0.005 and abs(late.mean() - 2.0) < 0.015   # and climbs back
 
 
-def run_aftc_reading(s, texts: list[str], *args) -> subprocess.CompletedProcess:
-    """run_aftc while this thread keeps reading the vehicle's messages (its STATUSTEXTs into
-    texts): a lockstep vehicle fills any socket buffer while a CLI starts on a loaded machine."""
-    done: list = []
-    worker = threading.Thread(target=lambda: done.append(run_aftc(*args)), daemon=True)
-    worker.start()
-    deadline = time.monotonic() + 60.0
-    while worker.is_alive() and time.monotonic() < deadline:
-        m = s.recv(["STATUSTEXT"], timeout=0.2)
-        if m is not None:
-            texts.append(m.text)
-    worker.join(timeout=max(deadline - time.monotonic(), 0.0) + 1.0)
-    assert done, "the CLI did not end"
-    return done[0]
-
-
 def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[list, list[str]]:
     """(vehicle time s, flags, pos_horiz_accuracy) of ESTIMATOR_STATUS up to vehicle time until_s
     (the time of the LOCAL_POSITION_NED before each), and the STATUSTEXTs (vehicle_reports)."""
@@ -394,6 +381,7 @@ def estimator_until(s, until_s: float, wall_timeout_s: float = 120.0) -> tuple[l
     return rows, texts
 
 
+@pytest.mark.alone
 def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path):
     """On realistic sensors (6-DOF), `aftc fault gps --off` in a 2 m hover: the plant stops
     sending HIL_GPS, the EKF's horizontal accuracy grows and after its 5 s aiding timeout
@@ -409,17 +397,14 @@ def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path
         m = s.recv("LOCAL_POSITION_NED", timeout=60, cond=lambda m: m.z < -1.9)
         assert m is not None
         before, _ = estimator_until(s, m.time_boot_ms * 1e-3 + 2.0)
-        sent_off, sent_on = [], []
-        r = run_aftc_reading(s, sent_off, "fault", "gps", "--off", "--connect", api_out(s))
+        r = run_aftc("fault", "gps", "--off", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS off: sent: ACCEPTED", r.stderr
         t_off = before[-1][0]
         during, texts = estimator_until(s, t_off + 12.0)
-        texts = sent_off + texts
-        r = run_aftc_reading(s, sent_on, "fault", "gps", "--on", "--connect", api_out(s))
+        r = run_aftc("fault", "gps", "--on", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS on: sent: ACCEPTED", r.stderr
         t_on = during[-1][0]
         after, texts_after = estimator_until(s, t_on + 5.0)
-        texts_after = sent_on + texts_after
         last = s.recv("LOCAL_POSITION_NED", timeout=5.0)
     t_off = plant_time(texts, "Plant: GPS off (no fixes delivered) at ")
     t_on = plant_time(texts_after, "Plant: GPS back at ")

@@ -478,7 +478,7 @@ def _may_set_fifo() -> bool:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.wall_clock
+@pytest.mark.alone
 def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
     """aftc sitl --speedup 1 --rt: autopilot and plant each pinned to a CPU, different ones
     where there are two, under SCHED_FIFO where the OS allows it (else running, warned)."""
@@ -515,6 +515,7 @@ def test_rt_gives_each_process_a_cpu_and_fifo(tmp_path):
 # ---- 4. aftc plot on MAVProxy's log --------------------------------------------------------
 
 @pytest.mark.timeout(150)
+@pytest.mark.alone
 def test_plot_of_a_log_recorded_by_mavproxy(tmp_path):
     """MAVProxy flies the short mission (wp load, MISSION_START, arm throttle, a fault by
     `long 52600`), its --logfile is the log; `aftc plot` draws it and sums it up."""

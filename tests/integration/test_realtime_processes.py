@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-pytestmark = pytest.mark.wall_clock
+pytestmark = pytest.mark.alone
 
 def test_autopilot_and_plant_fly_in_real_time_and_count_their_periods(tmp_path):
     """The real processes on the wall clock (no lockstep): the vehicle climbs on a takeoff

@@ -716,7 +716,7 @@ def kill_plant(s) -> float:
 
 
 @pytest.mark.parametrize("action,lockstep", [("motors_off", True), ("hold_command", True),
-                                             pytest.param("motors_off", False, marks=pytest.mark.wall_clock)],
+                                             pytest.param("motors_off", False, marks=pytest.mark.alone)],
                          ids=["motors_off-lockstep", "hold_command-lockstep", "motors_off-realtime"])
 def test_plant_killed_in_a_hover_is_an_emergency_while_lost(tmp_path, action, lockstep):
     """What docs/mavlink.md promises a ground station that missed the STATUSTEXT (a second
@@ -819,7 +819,7 @@ def test_restarted_plant_is_taken_back_to_the_hold(tmp_path):
     assert all(proc.poll() is not None for proc in s.restarted)
 
 
-@pytest.mark.wall_clock                         # heartbeats at 5 Hz against a 1 s timeout
+@pytest.mark.alone                         # heartbeats at 5 Hz against a 1 s timeout
 def test_gcs_heartbeat_lost_in_flight_lands(tmp_path):
     land, hold = modes.custom_mode_of("land"), modes.custom_mode_of("hold")
     with sitl(tmp_path, ap_args=("--param", "FS_GCS_TIMEOUT=1", "--param", "FS_GCS_ACTION=2")) as s:
