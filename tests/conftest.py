@@ -126,9 +126,10 @@ def pytest_unconfigure(config):
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """A test marked alone runs while no other test does; the others share. Alone: the tests
-    that measure real-time behaviour (deadlines met, a link's timeout in seconds), and those
+    that measure real-time behaviour (deadlines met, a link's timeout in seconds), those
     whose CLI process races a lockstep vehicle (its start, seconds on a loaded machine, is
-    many seconds of the vehicle's time: a command late, a reading missed). A readers-writer
+    many seconds of the vehicle's time: a command late, a reading missed), and floods of
+    datagrams that a busy receiver would partly drop. A readers-writer
     lock on a file (flock) around the whole protocol (the module fixtures' flights set up
     and torn down in it too), with a turnstile so that a waiting wall-clock test is not
     starved by the other worker's next tests. Serial runs take it uncontended."""

@@ -483,6 +483,7 @@ def test_lockstep_handshake_over_udp():
     assert counter(summary, "actuators") == 205 and counter(summary, "bad_datagrams") == 0
 
 
+@pytest.mark.alone              # 2005 datagrams at once: a loaded machine's receive buffer drops some
 def test_hover_faults_and_garbage_over_udp():
     ap = UdpAutopilot()
     with aftc_sim(ap, "--lockstep", "--start", "0,0,5,0") as proc:
