@@ -399,15 +399,11 @@ def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path
         before, _ = estimator_until(s, m.time_boot_ms * 1e-3 + 2.0)
         r = run_aftc("fault", "gps", "--off", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS off: sent: ACCEPTED", r.stderr
-        t_off = before[-1][0]
-        during, texts = estimator_until(s, t_off + 12.0)
+        during, texts, t_off = until_plant_says(s, before[-1][0], "Plant: GPS off (no fixes delivered) at ", 12.0)
         r = run_aftc("fault", "gps", "--on", "--connect", api_out(s))
         assert r.returncode == 0 and r.stdout.strip() == "GPS on: sent: ACCEPTED", r.stderr
-        t_on = during[-1][0]
-        after, texts_after = estimator_until(s, t_on + 5.0)
+        after, texts_after, t_on = until_plant_says(s, during[-1][0], "Plant: GPS back at ", 5.0)
         last = s.recv("LOCAL_POSITION_NED", timeout=5.0)
-    t_off = plant_time(texts, "Plant: GPS off (no fixes delivered) at ")
-    t_on = plant_time(texts_after, "Plant: GPS back at ")
     assert all(f & horiz_abs for _, f, _ in before)
     acc0 = max(a for _, _, a in before)
     lost = [t for t, f, _ in during if not f & horiz_abs]
@@ -423,6 +419,21 @@ def test_gps_outage_through_the_cli_shows_in_the_estimator_and_recovers(tmp_path
     # the GPS-loss failsafe (FS_GPS_TIMEOUT 3 s, FS_GPS_ACTION land) acted on the long outage
     assert any("GPS lost" in t for t in texts), texts
     assert -last.z < 0.5, -last.z                            # landed on dead reckoning
+
+
+def until_plant_says(s, t_from: float, prefix: str, then_s: float) -> tuple[list, list[str], float]:
+    """estimator_until from vehicle time t_from until the plant's STATUSTEXT `prefix T s` has
+    come and then_s more: the rows, the texts, T. (The messages read may be a backlog: a
+    lockstep vehicle runs ahead while a CLI starts, and the socket holds what came meanwhile.)"""
+    rows, texts = [], []
+    deadline = time.monotonic() + 120.0
+    while not any(x.startswith(prefix) for x in texts):
+        assert time.monotonic() < deadline, (prefix, texts)
+        more, said = estimator_until(s, (rows[-1][0] if rows else t_from) + 1.0)
+        rows, texts = rows + more, texts + said
+    t = plant_time(texts, prefix)
+    more, said = estimator_until(s, t + then_s)
+    return rows + more, texts + said, t
 
 
 def plant_time(texts: list[str], prefix: str) -> float:
