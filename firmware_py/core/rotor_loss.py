@@ -29,8 +29,8 @@ import numpy as np
 
 from firmware_py.airframe import B, D, G, IR, IX, IY, IZ, KFAX, KFAY, KFAZ, L, M, WMAX
 from firmware_py.core.jit import kernel
-from firmware_py.core.state import (X_P, X_PHI, X_PSI, X_Q, X_R, X_THETA, X_VX, X_VY, X_VZ, X_X, X_Y,
-                                    X_Z)
+from firmware_py.core.quad_model import attitude_trig
+from firmware_py.core.state import X_P, X_Q, X_R, X_VX, X_VY, X_VZ, X_X, X_Y, X_Z
 
 X_ARM = (-1.0, 0.0, 1.0, 0.0)      # rotor k's position in arm lengths, body FLU
 Y_ARM = (0.0, -1.0, 0.0, 1.0)
@@ -257,9 +257,7 @@ def _phase_target(x, mode, c, dt, rl, vel):
 @kernel
 def rotation_zyx(x):
     """R = Rz(psi) Ry(theta) Rx(phi) of state x, row by row (body to world)."""
-    sph, cph = math.sin(x[X_PHI]), math.cos(x[X_PHI])
-    sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
-    sps, cps = math.sin(x[X_PSI]), math.cos(x[X_PSI])
+    sph, cph, sth, cth, sps, cps = attitude_trig(x)
     return (cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph,
             sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph,
             -sth, cth * sph, cth * cph)
